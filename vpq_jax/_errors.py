@@ -1,0 +1,21 @@
+"""Exceptions. All derive from `ValueError` so that callers catching bad input keep working."""
+
+
+class VPQError(ValueError):
+    """Base class of every error vpq_jax raises for bad input."""
+
+
+class MeshError(VPQError):
+    """The mesh cannot be used: unreadable, empty, a point cloud, non-finite, bad indices."""
+
+
+class CameraError(VPQError):
+    """A camera or viewpoint is invalid (eye inside the bounding sphere, bad fov, ...)."""
+
+
+class EmptyViewError(VPQError):
+    """A view sees nothing of the mesh, so its distribution is undefined."""
+
+
+class DegenerateFacesWarning(UserWarning):
+    """Some faces have zero area; they are kept (indices stable) with zero weight."""

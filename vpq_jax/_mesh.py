@@ -1,0 +1,242 @@
+"""Mesh input and validation: `load_mesh` and the `Mesh` record every other module reads.
+
+Face order is the order of the source (a file read with ``process=False``, a scene's
+geometries concatenated in the order trimesh flattens them, or the given ``faces`` array);
+every per-face output of vpq_jax indexes `Mesh.faces` in this order. No vertex merging,
+no face removal, no reordering.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import warnings
+from typing import Any
+
+import numpy as np
+import trimesh
+from jaxtyping import Bool, Float, Int
+
+from ._constants import tol
+from ._errors import DegenerateFacesWarning, MeshError
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Mesh:
+    """A validated triangle mesh with the per-face data the measures need (host numpy).
+
+    Attributes:
+        vertices: (V, 3) float64 positions.
+        faces: (F, 3) int64 vertex indices; per-face outputs follow this order.
+        face_areas: (F,) true areas A_i; exactly 0 for degenerate faces.
+        face_normals: (F, 3) unit normals from the winding (right-hand rule); zero rows for
+            degenerate faces (as trimesh's `face_normals`).
+        centroids: (F, 3) face centroids.
+        center: (3,) centre of the bounding sphere the viewpoint sphere is built around.
+        radius: radius of that sphere (the minimum enclosing sphere of the face vertices).
+        degenerate: (F,) True where the face has zero area.
+        name: a label (file name, or "mesh").
+    """
+
+    vertices: Float[np.ndarray, "verts 3"]
+    faces: Int[np.ndarray, "faces 3"]
+    face_areas: Float[np.ndarray, " faces"]
+    face_normals: Float[np.ndarray, "faces 3"]
+    centroids: Float[np.ndarray, "faces 3"]
+    center: Float[np.ndarray, "3"]
+    radius: float
+    degenerate: Bool[np.ndarray, " faces"]
+    name: str = "mesh"
+
+    @property
+    def num_faces(self) -> int:
+        return int(self.faces.shape[0])
+
+    @property
+    def total_area(self) -> float:
+        return float(self.face_areas.sum())
+
+    @property
+    def triangles(self) -> Float[np.ndarray, "faces 3 3"]:
+        return self.vertices[self.faces]
+
+    def to_trimesh(self) -> trimesh.Trimesh:
+        return trimesh.Trimesh(self.vertices, self.faces, process=False)
+
+    def transformed(self, matrix: Float[np.ndarray, "4 4"]) -> Mesh:
+        """This mesh under a similarity transform (rotation, uniform scale, translation)."""
+        m = np.asarray(matrix, dtype=np.float64)
+        v = self.vertices @ m[:3, :3].T + m[:3, 3]
+        return from_arrays(v, self.faces, name=self.name, warn=False)
+
+    def __repr__(self) -> str:
+        return (
+            f"Mesh(name={self.name!r}, faces={self.num_faces}, vertices={len(self.vertices)}, "
+            f"degenerate={int(self.degenerate.sum())}, radius={self.radius:.4g})"
+        )
+
+
+def load_mesh(source: Any, *, name: str | None = None) -> Mesh:
+    """Load and validate a triangle mesh.
+
+    Args:
+        source: a path (any format trimesh reads; scenes are flattened with their node
+            transforms), a `trimesh.Trimesh`, a `trimesh.Scene`, a `Mesh`, or a
+            ``(vertices, faces)`` pair.
+        name: label for reports; defaults to the file name.
+
+    Raises:
+        MeshError: missing or unreadable file, zero faces, a point cloud, NaN/inf vertices,
+            faces of the wrong shape or with indices out of range.
+
+    Warns:
+        DegenerateFacesWarning: once, with the count, when zero-area faces are present; they
+            are kept with zero weight so that face indices stay those of the source.
+    """
+    if isinstance(source, Mesh):
+        return source
+    if isinstance(source, (str, os.PathLike)):
+        return _from_path(os.fspath(source), name)
+    if isinstance(source, trimesh.Scene):
+        source = _flatten_scene(source, "scene")
+    if isinstance(source, trimesh.Trimesh):
+        return from_arrays(source.vertices, source.faces, name=name or "mesh")
+    if isinstance(source, trimesh.PointCloud):
+        raise MeshError(f"input is a point cloud ({len(source.vertices)} points, no faces)")
+    if isinstance(source, (tuple, list)) and len(source) == 2:
+        return from_arrays(source[0], source[1], name=name or "mesh")
+    raise MeshError(
+        "cannot read a mesh from an object of type "
+        f"{type(source).__name__}: give a path, a trimesh.Trimesh or (vertices, faces)"
+    )
+
+
+def _from_path(path: str, name: str | None) -> Mesh:
+    if not os.path.exists(path):
+        raise MeshError(f"mesh file not found: {path}")
+    if os.path.isdir(path):
+        raise MeshError(f"mesh path is a directory, not a file: {path}")
+    try:
+        loaded = trimesh.load(path, process=False)
+    except Exception as exc:  # trimesh raises many types for bad files
+        raise MeshError(f"cannot read mesh file {path}: {exc}".splitlines()[0]) from exc
+    label = name or os.path.basename(path)
+    if isinstance(loaded, trimesh.Scene):
+        loaded = _flatten_scene(loaded, path)
+    if isinstance(loaded, trimesh.PointCloud):
+        raise MeshError(f"{path} is a point cloud ({len(loaded.vertices)} points, no faces)")
+    if not isinstance(loaded, trimesh.Trimesh):
+        raise MeshError(f"{path} holds no triangle mesh (read as {type(loaded).__name__})")
+    return from_arrays(loaded.vertices, loaded.faces, name=label)
+
+
+def _flatten_scene(scene: trimesh.Scene, label: str) -> trimesh.Trimesh:
+    meshes = [g for g in scene.dump() if isinstance(g, trimesh.Trimesh)]
+    if not meshes:
+        clouds = [g for g in scene.geometry.values() if isinstance(g, trimesh.PointCloud)]
+        if clouds:
+            n = sum(len(c.vertices) for c in clouds)
+            raise MeshError(f"{label} is a point cloud ({n} points, no faces)")
+        raise MeshError(f"{label} has zero faces (a scene with no triangle geometry)")
+    return trimesh.util.concatenate(meshes)
+
+
+def from_arrays(vertices: Any, faces: Any, *, name: str = "mesh", warn: bool = True) -> Mesh:
+    """Validate ``(vertices, faces)`` and compute the per-face data. See `load_mesh`."""
+    try:
+        v = np.asarray(vertices, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise MeshError(f"vertices are not numeric: {exc}") from exc
+    if v.ndim != 2 or v.shape[1] != 3:
+        raise MeshError(f"vertices must have shape (V, 3), got {v.shape}")
+    f_raw = np.asarray(faces)
+    if f_raw.size == 0:
+        what = "a point cloud" if len(v) else "empty"
+        raise MeshError(f"mesh has zero faces ({what}: {len(v)} vertices)")
+    if f_raw.ndim != 2 or f_raw.shape[1] != 3:
+        raise MeshError(f"faces must have shape (F, 3) (triangles), got {f_raw.shape}")
+    if not np.issubdtype(f_raw.dtype, np.integer):
+        if not np.all(np.isfinite(f_raw)) or np.any(f_raw != np.round(f_raw)):
+            raise MeshError("face indices must be integers")
+    f = f_raw.astype(np.int64)
+    bad = (f < 0) | (f >= len(v))
+    if bad.any():
+        row = int(np.argwhere(bad)[0, 0])
+        raise MeshError(
+            f"face indices out of range: face {row} is {f[row].tolist()} but there are "
+            f"{len(v)} vertices ({int(bad.any(axis=1).sum())} bad faces)"
+        )
+    used = np.unique(f)
+    finite = np.isfinite(v[used]).all(axis=1)
+    if not finite.all():
+        raise MeshError(
+            f"vertices contain NaN or inf ({int((~finite).sum())} of the {len(used)} "
+            f"vertices used by faces, first at index {int(used[~finite][0])})"
+        )
+    return _build(v, f, name, warn)
+
+
+def _build(v: np.ndarray, f: np.ndarray, name: str, warn: bool) -> Mesh:
+    used = np.unique(f)
+    center, radius = bounding_sphere(v[used])
+    if not radius > 0:
+        raise MeshError("mesh has zero extent: all its vertices coincide")
+    tri = v[f]
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    norm = np.linalg.norm(cross, axis=1)
+    areas = 0.5 * norm
+    degenerate = areas <= tol.degenerate_area * radius**2
+    areas = np.where(degenerate, 0.0, areas)
+    normals = np.where(degenerate[:, None], 0.0, cross / np.where(norm > 0, norm, 1.0)[:, None])
+    n_deg = int(degenerate.sum())
+    if n_deg == len(f):
+        raise MeshError(f"all {n_deg} faces are degenerate (zero area)")
+    if n_deg and warn:
+        warnings.warn(
+            f"{name}: {n_deg} of {len(f)} faces are degenerate (zero area); kept with zero "
+            "weight so face indices are unchanged",
+            DegenerateFacesWarning,
+            stacklevel=3,
+        )
+    for arr in (v, f, areas, normals, degenerate, center):
+        arr.setflags(write=False)
+    centroids = tri.mean(axis=1)
+    centroids.setflags(write=False)
+    return Mesh(v, f, areas, normals, centroids, center, float(radius), degenerate, name)
+
+
+def bounding_sphere(points: Float[np.ndarray, "n 3"]) -> tuple[np.ndarray, float]:
+    """Minimum enclosing sphere of ``points`` (trimesh.nsphere), Ritter's sphere if flat.
+
+    Both depend on distances only, so the sphere moves with the mesh under rotation,
+    translation and uniform scaling, which keeps every measure invariant to them.
+    """
+    pts = np.unique(points, axis=0)
+    if len(pts) >= 4:
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                center, radius = trimesh.nsphere.minimum_nsphere(pts)
+            center = np.asarray(center, dtype=np.float64)
+            # guard against qhull's tolerance: grow to cover every point exactly
+            radius = float(np.linalg.norm(pts - center, axis=1).max())
+            if np.isfinite(radius) and np.all(np.isfinite(center)):
+                return center, radius
+        except Exception:  # noqa: BLE001 - qhull fails on flat or collinear input
+            pass
+    return _ritter(pts)
+
+
+def _ritter(pts: np.ndarray) -> tuple[np.ndarray, float]:
+    a = pts[0]
+    b = pts[np.argmax(np.linalg.norm(pts - a, axis=1))]
+    c = pts[np.argmax(np.linalg.norm(pts - b, axis=1))]
+    center, radius = (b + c) / 2, np.linalg.norm(b - c) / 2
+    for p in pts:
+        d = np.linalg.norm(p - center)
+        if d > radius:
+            radius_new = (radius + d) / 2
+            center = center + (p - center) * (radius_new - radius) / d
+            radius = radius_new
+    radius = float(np.linalg.norm(pts - center, axis=1).max())
+    return np.asarray(center, dtype=np.float64), radius

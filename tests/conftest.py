@@ -1,0 +1,42 @@
+"""Test configuration: float64 on (as optimistix/diffrax tests do), shared helpers."""
+
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+jax.config.update("jax_enable_x64", True)
+
+SHARED_MESHES = Path(__file__).resolve().parents[2] / "shared" / "meshes"
+
+# Tolerances per dtype (jax-md `test_util.py` style): absolute tolerance for O(1) values.
+TOL = {np.dtype(np.float32): 1e-5, np.dtype(np.float64): 1e-12}
+
+
+def shared_mesh(name: str) -> Path:
+    """Path of a mesh in ../shared/meshes, skipping the test when it is absent."""
+    path = SHARED_MESHES / name
+    if not path.exists():
+        pytest.skip(f"{path} not available")
+    return path
+
+
+def triangle_solid_angle(eye: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """Solid angle of triangles (F,3,3) seen from ``eye``, float64 numpy.
+
+    Van Oosterom & Strackee, IEEE Trans. Biomed. Eng. 30(2), 1983:
+    tan(Omega/2) = |a.(b x c)| / (abc + (a.b)c + (a.c)b + (b.c)a), a, b, c = vertex - eye.
+    Independent of vpq_jax's implementation on purpose.
+    """
+    r = tri - eye
+    a, b, c = r[:, 0], r[:, 1], r[:, 2]
+    la, lb, lc = (np.linalg.norm(x, axis=1) for x in (a, b, c))
+    num = np.abs(np.einsum("ij,ij->i", a, np.cross(b, c)))
+    den = (
+        la * lb * lc
+        + np.einsum("ij,ij->i", a, b) * lc
+        + np.einsum("ij,ij->i", a, c) * lb
+        + np.einsum("ij,ij->i", b, c) * la
+    )
+    return 2.0 * np.arctan2(num, den)

@@ -22,7 +22,8 @@ _WORLD_UPS = (np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0]))
 
 @dataclasses.dataclass(frozen=True)
 class Camera:
-    """A square pinhole camera. ``right, up, forward`` are orthonormal (right-handed)."""
+    """A square pinhole camera. ``right, up, forward`` are orthonormal with
+    ``right x up = -forward`` (OpenGL's convention: (right, up, -forward) is right-handed)."""
 
     eye: Float[np.ndarray, "3"]
     target: Float[np.ndarray, "3"]
@@ -46,7 +47,8 @@ def fitted_fov(mesh: Mesh, eye: np.ndarray, target: np.ndarray) -> float:
     to_c = mesh.center - eye
     dist = np.linalg.norm(to_c)
     fwd = target - eye
-    off = np.arccos(np.clip(np.dot(to_c, fwd) / (dist * np.linalg.norm(fwd)), -1.0, 1.0))
+    # atan2(|a x b|, a.b) is exact for parallel vectors, where arccos of the ratio is not
+    off = np.arctan2(np.linalg.norm(np.cross(to_c, fwd)), np.dot(to_c, fwd))
     half = off + np.arcsin(min(1.0, mesh.radius / dist))
     if half >= np.radians(89.5):
         raise CameraError(
@@ -84,7 +86,10 @@ def make_camera(
     fwd = fwd / np.linalg.norm(fwd)
     if fov is None:
         fov = fitted_fov(mesh, e, t)
-    fov = float(fov)
+    try:
+        fov = float(fov)
+    except (TypeError, ValueError) as exc:
+        raise CameraError(f"fov must be a number of degrees, got {fov!r}") from exc
     if not 0.0 < fov < 179.0:
         raise CameraError(f"fov must be in (0, 179) degrees, got {fov}")
     right, cam_up = _basis(fwd, up)
@@ -94,8 +99,10 @@ def make_camera(
 def _basis(fwd: np.ndarray, up: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
     candidates = _WORLD_UPS if up is None else (np.asarray(up, dtype=np.float64),)
     for u in candidates:
-        if u.shape != (3,) or not np.all(np.isfinite(u)):
-            raise CameraError(f"up must be a finite vector of shape (3,), got {u.tolist()}")
+        if u.shape != (3,) or not np.all(np.isfinite(u)) or not np.any(u):
+            raise CameraError(
+                f"up must be a finite non-zero vector of shape (3,), got {u.tolist()}"
+            )
         right = np.cross(fwd, u)
         n = np.linalg.norm(right)
         if n > 1e-6 * max(np.linalg.norm(u), 1e-300):

@@ -14,9 +14,9 @@ Eyes: TypeAlias = Float[ArrayLike, "views 3"]
 PerFace: TypeAlias = Float[Array, "*views faces"]
 PerFaceLike: TypeAlias = Float[ArrayLike, "*views faces"]
 Scalar: TypeAlias = Float[Array, "*views"]
-HostPerFace: TypeAlias = Float[np.ndarray, "faces"]
+HostPerFace: TypeAlias = Float[np.ndarray, " faces"]
 ItemBuffer: TypeAlias = Int[np.ndarray, "rows cols"]
-FaceMask: TypeAlias = Bool[np.ndarray, "faces"]
+FaceMask: TypeAlias = Bool[np.ndarray, " faces"]
 
 __all__ = [
     "Vector3",

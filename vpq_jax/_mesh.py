@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import sys
 import warnings
 from typing import Any
 
@@ -118,6 +119,12 @@ def _from_path(path: str, name: str | None) -> Mesh:
         raise MeshError(f"mesh path is a directory, not a file: {path}")
     try:
         loaded = trimesh.load(path, process=False)
+    except ImportError as exc:
+        # trimesh falls back to guessing a text encoding when a file is not UTF-8
+        raise MeshError(
+            f"cannot read mesh file {path}: not a valid {os.path.splitext(path)[1] or 'mesh'} "
+            "file (binary data or text that is not UTF-8)"
+        ) from exc
     except Exception as exc:  # trimesh raises many types for bad files
         raise MeshError(f"cannot read mesh file {path}: {exc}".splitlines()[0]) from exc
     label = name or os.path.basename(path)
@@ -144,7 +151,7 @@ def _flatten_scene(scene: trimesh.Scene, label: str) -> trimesh.Trimesh:
 def from_arrays(vertices: Any, faces: Any, *, name: str = "mesh", warn: bool = True) -> Mesh:
     """Validate ``(vertices, faces)`` and compute the per-face data. See `load_mesh`."""
     try:
-        v = np.asarray(vertices, dtype=np.float64)
+        v = np.array(vertices, dtype=np.float64)  # a copy: never alias or freeze the caller's
     except (TypeError, ValueError) as exc:
         raise MeshError(f"vertices are not numeric: {exc}") from exc
     if v.ndim != 2 or v.shape[1] != 3:
@@ -155,10 +162,12 @@ def from_arrays(vertices: Any, faces: Any, *, name: str = "mesh", warn: bool = T
         raise MeshError(f"mesh has zero faces ({what}: {len(v)} vertices)")
     if f_raw.ndim != 2 or f_raw.shape[1] != 3:
         raise MeshError(f"faces must have shape (F, 3) (triangles), got {f_raw.shape}")
+    if f_raw.dtype == bool or not np.issubdtype(f_raw.dtype, np.number):
+        raise MeshError(f"face indices must be integers, got dtype {f_raw.dtype}")
     if not np.issubdtype(f_raw.dtype, np.integer):
         if not np.all(np.isfinite(f_raw)) or np.any(f_raw != np.round(f_raw)):
             raise MeshError("face indices must be integers")
-    f = f_raw.astype(np.int64)
+    f = f_raw.astype(np.int64)  # astype copies
     bad = (f < 0) | (f >= len(v))
     if bad.any():
         row = int(np.argwhere(bad)[0, 0])
@@ -196,7 +205,7 @@ def _build(v: np.ndarray, f: np.ndarray, name: str, warn: bool) -> Mesh:
             f"{name}: {n_deg} of {len(f)} faces are degenerate (zero area); kept with zero "
             "weight so face indices are unchanged",
             DegenerateFacesWarning,
-            stacklevel=3,
+            stacklevel=_caller_stacklevel(),
         )
     for arr in (v, f, areas, normals, degenerate, center):
         arr.setflags(write=False)
@@ -205,38 +214,38 @@ def _build(v: np.ndarray, f: np.ndarray, name: str, warn: bool) -> Mesh:
     return Mesh(v, f, areas, normals, centroids, center, float(radius), degenerate, name)
 
 
-def bounding_sphere(points: Float[np.ndarray, "n 3"]) -> tuple[np.ndarray, float]:
-    """Minimum enclosing sphere of ``points`` (trimesh.nsphere), Ritter's sphere if flat.
+def _caller_stacklevel() -> int:
+    """Stack level of the first frame outside vpq_jax, so warnings point at user code."""
+    frame, level = sys._getframe(1), 1
+    while frame is not None and frame.f_globals.get("__name__", "").startswith("vpq_jax"):
+        frame, level = frame.f_back, level + 1
+    return level
 
-    Both depend on distances only, so the sphere moves with the mesh under rotation,
-    translation and uniform scaling, which keeps every measure invariant to them.
+
+def bounding_sphere(points: Float[np.ndarray, "n 3"]) -> tuple[np.ndarray, float]:
+    """Minimum enclosing sphere of ``points`` (trimesh.nsphere, which uses qhull).
+
+    Flat (coplanar) point sets get the minimum enclosing circle in their plane, collinear
+    ones the segment's midpoint. The sphere is unique and depends on distances only, so it
+    moves with the mesh under rotation, translation and uniform scaling, which keeps every
+    measure invariant to them.
     """
     pts = np.unique(points, axis=0)
-    if len(pts) >= 4:
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                center, radius = trimesh.nsphere.minimum_nsphere(pts)
-            center = np.asarray(center, dtype=np.float64)
-            # guard against qhull's tolerance: grow to cover every point exactly
-            radius = float(np.linalg.norm(pts - center, axis=1).max())
-            if np.isfinite(radius) and np.all(np.isfinite(center)):
-                return center, radius
-        except Exception:  # noqa: BLE001 - qhull fails on flat or collinear input
-            pass
-    return _ritter(pts)
-
-
-def _ritter(pts: np.ndarray) -> tuple[np.ndarray, float]:
-    a = pts[0]
-    b = pts[np.argmax(np.linalg.norm(pts - a, axis=1))]
-    c = pts[np.argmax(np.linalg.norm(pts - b, axis=1))]
-    center, radius = (b + c) / 2, np.linalg.norm(b - c) / 2
-    for p in pts:
-        d = np.linalg.norm(p - center)
-        if d > radius:
-            radius_new = (radius + d) / 2
-            center = center + (p - center) * (radius_new - radius) / d
-            radius = radius_new
+    mean = pts.mean(axis=0)
+    centred = pts - mean
+    _, sv, vt = np.linalg.svd(centred, full_matrices=False)
+    rank = int((sv > 1e-12 * max(sv[0], 1e-300)).sum())
+    if rank == 0:
+        return mean, 0.0
+    if rank == 1:
+        t = centred @ vt[0]
+        center = mean + vt[0] * (t.max() + t.min()) / 2
+    else:
+        basis = vt[:rank]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            c_low, _ = trimesh.nsphere.minimum_nsphere(centred @ basis.T)
+        center = mean + np.asarray(c_low, dtype=np.float64) @ basis
+    # guard against qhull's tolerance: grow to cover every point exactly
     radius = float(np.linalg.norm(pts - center, axis=1).max())
     return np.asarray(center, dtype=np.float64), radius

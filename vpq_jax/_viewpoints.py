@@ -50,10 +50,14 @@ def viewpoints(
         raise CameraError(
             f"distance_factor must be > 1 (eyes outside the bounding sphere), got {distance_factor}"
         )
-    d = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
+    d = np.asarray(directions, dtype=np.float64)
+    if d.shape == (3,):
+        d = d[None]
+    if d.ndim != 2 or d.shape[1] != 3:
+        raise CameraError(f"directions must have shape (n, 3) or (3,), got {d.shape}")
     norm = np.linalg.norm(d, axis=1, keepdims=True)
-    if not np.all(norm > 0) or not np.all(np.isfinite(d)):
-        raise ValueError("directions must be finite and non-zero")
+    if not np.all(np.isfinite(d)) or not np.all(norm > 0):
+        raise CameraError("directions must be finite and non-zero")
     return mesh.center + distance_factor * mesh.radius * d / norm
 
 

@@ -1,0 +1,219 @@
+"""The ``vpq`` command line, run in-process through `vpq_jax._cli.main` (plus one real
+subprocess for the entry point), and its helpers: progress bar, demo meshes, pictures."""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import matplotlib
+import numpy as np
+import pytest
+import trimesh
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from vpq_jax._cli import main  # noqa: E402
+from vpq_jax._progress import Progress  # noqa: E402
+
+OUTPUTS = ("sphere.png", "best.png", "worst.png", "sphere.json")
+
+
+@pytest.fixture
+def cube(tmp_path: Path) -> Path:
+    path = tmp_path / "cube.stl"
+    trimesh.creation.box().export(path)
+    return path
+
+
+def _files(out: Path) -> list[str]:
+    return sorted(p.name for p in out.rglob("*")) if out.exists() else []
+
+
+def _one_line_error(capsys: pytest.CaptureFixture[str], pattern: str) -> str:
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("vpq: error: "), err
+    assert re.search(pattern, lines[0]), lines[0]
+    return lines[0]
+
+
+def test_measure_json_axis_view_of_cube(cube: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # Reference: from far along +z only the top square is seen, as its 2 equal triangles,
+    # so p = (1/2, 1/2): H = ln 2; the 12 triangles have equal area, q_i = 1/12, so
+    # KL = sum p ln(p/q) = ln 6. Pixel sampling of the diagonal gives errors ~1e-5.
+    assert main(["measure", str(cube), "--eye", "0,0,1000", "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert {"entropy", "entropy_background", "kl", "heuristic", "visible_faces"} <= set(res)
+    assert res["entropy"] == pytest.approx(math.log(2), abs=1e-4)
+    assert res["kl"] == pytest.approx(math.log(6), abs=1e-4)
+    assert res["visible_faces"] == 2
+    assert res["faces"] == 12
+
+
+def test_measure_text_and_negative_eye(cube: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["measure", str(cube), "--eye", "-5,0,0", "--resolution", "64"]) == 0
+    out = capsys.readouterr().out
+    for key in ("entropy", "entropy_background", "kl", "heuristic", "visible_faces"):
+        assert key in out
+
+
+def test_sphere_writes_four_files(cube: Path, tmp_path: Path, capsys) -> None:
+    out = tmp_path / "out"
+    argv = ["sphere", str(cube), "--views", "12", "--kind", "icosphere"]
+    assert main([*argv, "--resolution", "64", "--out", str(out), "--quiet"]) == 0
+    assert _files(out) == sorted(OUTPUTS)  # and no temporary directory left behind
+    rec = json.loads((out / "sphere.json").read_text())
+    kl = rec["measures"]["kl"]
+    assert rec["views"] == len(kl) == len(rec["directions"]) == len(rec["eyes"]) == 12
+    assert rec["measure"] == "kl" and rec["faces"] == 12 and rec["resolution"] == 64
+    assert kl[rec["best_index"]] == min(kl) and kl[rec["worst_index"]] == max(kl)
+    assert set(rec["measures"]) >= {"entropy", "entropy_background", "kl", "heuristic"}
+    for name in ("best.png", "worst.png"):
+        assert plt.imread(out / name).shape[:2] == (64, 64)
+    assert plt.imread(out / "sphere.png").ndim == 3
+    stdout = capsys.readouterr().out
+    assert "best" in stdout and str(out / "sphere.png") in stdout
+
+
+def test_demo_writes_files(tmp_path: Path) -> None:
+    out = tmp_path / "demo"
+    argv = ["demo", "--views", "12", "--resolution", "48", "--out", str(out), "--quiet"]
+    assert main(argv) == 0
+    assert _files(out) == sorted(OUTPUTS)
+    assert json.loads((out / "sphere.json").read_text())["mesh"] == "demo:mug"
+    assert plt.imread(out / "best.png").shape[:2] == (48, 48)
+
+
+_UNREADABLE = r"cannot read mesh file .*{name}|{name} has zero faces"
+
+
+def _garbage(tmp_path: Path, ext: str) -> Path:
+    path = tmp_path / f"garbage.{ext}"
+    path.write_bytes(bytes(range(256)) * 4)
+    return path
+
+
+def _point_cloud(tmp_path: Path) -> Path:
+    path = tmp_path / "cloud.ply"
+    pts = np.random.default_rng(0).normal(size=(30, 3))
+    trimesh.PointCloud(pts).export(path)
+    return path
+
+
+@pytest.mark.parametrize(
+    "make, pattern",
+    [
+        (lambda tmp: tmp / "missing.obj", r"not found: .*missing\.obj"),
+        # depending on the bytes, trimesh fails to decode garbage or reads an empty scene
+        (lambda tmp: _garbage(tmp, "stl"), _UNREADABLE.format(name=r"garbage\.stl")),
+        (lambda tmp: _garbage(tmp, "obj"), _UNREADABLE.format(name=r"garbage\.obj")),
+        (_point_cloud, r"point cloud"),
+    ],
+    ids=["missing", "garbage-stl", "garbage-obj", "point-cloud"],
+)
+def test_bad_mesh_is_one_line_error(tmp_path: Path, capsys, make, pattern: str) -> None:
+    mesh = make(tmp_path)
+    out = tmp_path / "out"
+    argv = ["sphere", str(mesh), "--views", "12", "--kind", "icosphere", "--out", str(out)]
+    assert main([*argv, "--resolution", "16", "--quiet"]) == 2
+    _one_line_error(capsys, pattern)
+    assert _files(out) == []
+
+
+@pytest.mark.parametrize(
+    "argv, pattern",
+    [
+        (["measure", "{cube}", "--eye", "0,0,0.5"], r"inside the bounding sphere"),
+        (["measure", "{cube}", "--eye", "1,2"], r"--eye must be three .*'1,2'"),
+        (["measure", "{cube}", "--eye", "a,b,c"], r"--eye must be three"),
+        (["measure", "{cube}", "--eye", "0,0,nan"], r"--eye must be three"),
+        (["measure", "demo:teapot", "--eye", "0,0,9"], r"unknown demo mesh 'teapot'.*'mug'"),
+        (["measure", "{cube}", "--eye", "0,0,5", "--fov", "200"], r"fov"),
+        (["measure", "{cube}", "--eye", "0,0,5", "--resolution", "x"], r"--resolution"),
+        (["sphere", "{cube}", "--distance-factor", "0.5", "--out", "{out}"], r"distance_factor"),
+        (["sphere", "{cube}", "--views", "100", "--kind", "icosphere", "--out", "{out}"], "100"),
+        (["sphere", "{cube}", "--views", "0", "--out", "{out}"], r"--views"),
+        (["sphere", "demo:teapot", "--out", "{out}"], r"unknown demo mesh"),
+        (["nonsense"], r"invalid choice"),
+    ],
+)
+def test_bad_arguments_are_one_line_errors(cube: Path, tmp_path: Path, capsys, argv, pattern):
+    out = tmp_path / "out"
+    before = _files(tmp_path)
+    args = [a.format(cube=cube, out=out) for a in argv]
+    assert main(args) == 2
+    _one_line_error(capsys, pattern)
+    assert _files(out) == [] and _files(tmp_path) == before
+
+
+def test_out_is_a_file(cube: Path, capsys) -> None:
+    assert main(["sphere", str(cube), "--views", "12", "--out", str(cube)]) == 2
+    _one_line_error(capsys, r"not a directory")
+
+
+def test_failure_while_writing_leaves_no_files(cube: Path, tmp_path: Path, monkeypatch, capsys):
+    import vpq_jax._render
+
+    def broken(path, rgb):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(vpq_jax._render, "save_image", broken)
+    out = tmp_path / "out"
+    argv = ["sphere", str(cube), "--views", "12", "--resolution", "16", "--out", str(out)]
+    assert main([*argv, "--quiet"]) == 2
+    _one_line_error(capsys, "disk full")
+    assert _files(out) == []
+    out.mkdir()
+    assert main([*argv, "--quiet"]) == 2  # an existing directory keeps only what it had
+    assert _files(out) == []
+
+
+def test_degenerate_faces_warn_on_one_line(tmp_path: Path, capsys) -> None:
+    box = trimesh.creation.box()
+    faces = np.vstack([box.faces, [[0, 0, 1]]])  # one zero-area face
+    path = tmp_path / "degenerate.obj"
+    trimesh.Trimesh(box.vertices, faces, process=False).export(path)
+    assert main(["measure", str(path), "--eye", "0,0,9", "--resolution", "32"]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("vpq: warning: ") and "degenerate" in err[0]
+
+
+def test_help_exits_zero(capsys) -> None:
+    assert main(["--help"]) == 0
+    assert "measure" in capsys.readouterr().out
+
+
+def test_entry_point_subprocess() -> None:
+    script = shutil.which("vpq", path=str(Path(sys.executable).parent))
+    cmd = [script] if script else [sys.executable, "-m", "vpq_jax._cli"]
+    run = subprocess.run([*cmd, "sphere", "--help"], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    assert "--views" in run.stdout
+    run = subprocess.run(
+        [sys.executable, "-m", "vpq_jax._cli", "measure"], capture_output=True, text=True
+    )
+    assert run.returncode == 2 and run.stderr.count("\n") == 1
+    assert run.stderr.startswith("vpq: error: ")
+
+
+def test_progress_log_lines_and_silence() -> None:
+    log = io.StringIO()
+    bar = Progress(1000, "views", stream=log)
+    for i in range(1, 1001):
+        bar(i, 1000)
+    lines = log.getvalue().splitlines()
+    assert 1 <= len(lines) <= 11 and lines[-1].startswith("views 1000/1000 100%")
+    quiet = io.StringIO()
+    silent = Progress(10, "views", enabled=False, stream=quiet)
+    for i in range(1, 11):
+        silent(i, 10)
+    assert quiet.getvalue() == ""

@@ -1,0 +1,302 @@
+"""The ``vpq`` command line: ``vpq measure``, ``vpq sphere``, ``vpq demo``.
+
+Heavy imports (jax, trimesh, matplotlib, the vpq_jax internals) happen inside the command
+functions so that ``vpq --help`` is fast. Bad input ends in one line ``vpq: error: ...`` on
+stderr and exit code 2; outputs are written to a temporary directory inside the output
+directory and moved into place only once everything has been computed and written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import sys
+import warnings
+from collections.abc import Iterator, Sequence
+from typing import Any, NoReturn
+
+DEMO_PREFIX = "demo:"
+MEASURES = ("kl", "entropy", "entropy_background", "heuristic")
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors, ``vpq: error: <message>``, exit code 2."""
+
+    def error(self, message: str) -> NoReturn:
+        raise _UsageError(f"{message} (see '{self.prog} --help')")
+
+
+class _UsageError(Exception):
+    pass
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the ``vpq`` command with ``argv`` (``sys.argv[1:]`` by default); return the exit
+    code: 0 on success, 2 on bad input."""
+    args_in = _join_eye(list(sys.argv[1:] if argv is None else argv))
+    parser = _build_parser()
+    try:
+        args = parser.parse_args(args_in)
+    except _UsageError as exc:
+        return _fail(str(exc))
+    except SystemExit as exc:  # --help, --version
+        return exc.code if isinstance(exc.code, int) else 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("default")
+        for cat in (DeprecationWarning, PendingDeprecationWarning, FutureWarning):
+            warnings.simplefilter("ignore", cat)
+        warnings.showwarning = _show_warning
+        try:
+            return int(args.func(args) or 0)
+        except (ValueError, OSError) as exc:  # VPQError is a ValueError
+            return _fail(str(exc) or type(exc).__name__)
+        except KeyboardInterrupt:
+            print("vpq: interrupted", file=sys.stderr)
+            return 130
+
+
+def _fail(message: str) -> int:
+    lines = message.strip().splitlines() or ["failed"]
+    print(f"vpq: error: {lines[0]}", file=sys.stderr)
+    return 2
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    text = (str(message).strip().splitlines() or [category.__name__])[0]
+    print(f"vpq: warning: {text}", file=sys.stderr)
+
+
+def _join_eye(argv: list[str]) -> list[str]:
+    """``--eye -1,0,0`` -> ``--eye=-1,0,0`` (argparse would take ``-1,0,0`` for an option)."""
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        if argv[i] == "--eye" and i + 1 < len(argv):
+            out.append(f"--eye={argv[i + 1]}")
+            i += 2
+        else:
+            out.append(argv[i])
+            i += 1
+    return out
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="vpq",
+        description="Viewpoint quality of 3D meshes (entropy, KL, heuristic), on JAX.",
+        epilog="MESH is a mesh file (any format trimesh reads) or demo:mug / demo:blocks.",
+    )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("measure", help="measures of one view", description="Measures of one view.")
+    p.add_argument("mesh", metavar="MESH", help="mesh file, or demo:mug / demo:blocks")
+    p.add_argument("--eye", required=True, help="camera position x,y,z (e.g. --eye=-3,1,2)")
+    p.add_argument("--resolution", type=int, default=512, help="image side (default 512)")
+    p.add_argument("--fov", type=float, default=None, help="full fov in degrees (default: fit)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=_cmd_measure)
+
+    p = sub.add_parser(
+        "sphere",
+        help="every view of a viewpoint sphere: picture, best/worst renders, JSON",
+        description="Exact measures at every sample of a viewpoint sphere.",
+    )
+    p.add_argument("mesh", metavar="MESH", help="mesh file, or demo:mug / demo:blocks")
+    _sphere_options(p, views=642, resolution=512, out="vpq-out")
+    p.add_argument("--kind", choices=("fibonacci", "icosphere"), default="fibonacci")
+    p.add_argument("--measure", choices=MEASURES, default="kl", help="default kl")
+    p.add_argument("--distance-factor", type=float, default=3.0, help="eye distance / radius")
+    p.set_defaults(func=_cmd_sphere)
+
+    p = sub.add_parser(
+        "demo",
+        help="the sphere job on the built-in mug",
+        description="Run the sphere job (KL, Fibonacci samples) on the built-in demo:mug.",
+    )
+    _sphere_options(p, views=162, resolution=256, out="vpq-demo")
+    p.set_defaults(func=_cmd_demo, kind="fibonacci", measure="kl", distance_factor=3.0)
+    return parser
+
+
+def _sphere_options(p: argparse.ArgumentParser, *, views: int, resolution: int, out: str):
+    p.add_argument("--views", type=int, default=views, help=f"sample count (default {views})")
+    p.add_argument("--resolution", type=int, default=resolution, help=f"default {resolution}")
+    p.add_argument("--out", default=out, metavar="DIR", help=f"output directory (default {out})")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("vpq_jax")
+    except PackageNotFoundError:
+        return "0.0.0"
+
+
+def load(spec: str):
+    """A `vpq_jax.Mesh` from a path or ``demo:<kind>``."""
+    import vpq_jax
+    from vpq_jax._demo import demo_mesh
+
+    if spec.startswith(DEMO_PREFIX):
+        return vpq_jax.load_mesh(demo_mesh(spec[len(DEMO_PREFIX) :]), name=spec)
+    return vpq_jax.load_mesh(spec)
+
+
+def parse_vector(text: str, name: str = "--eye") -> list[float]:
+    """``"x,y,z"`` -> three finite floats; `ValueError` naming ``name`` otherwise."""
+    parts = [p.strip() for p in text.split(",")]
+    try:
+        vec = [float(p) for p in parts]
+    except ValueError:
+        vec = []
+    if len(vec) != 3 or not all(abs(v) < float("inf") for v in vec):
+        raise ValueError(f"{name} must be three finite numbers x,y,z, got {text!r}")
+    return vec
+
+
+def _cmd_measure(args: argparse.Namespace) -> int:
+    eye = parse_vector(args.eye)
+    mesh = load(args.mesh)
+    import numpy as np
+
+    import vpq_jax
+
+    view = vpq_jax.exact_view(mesh, np.array(eye), resolution=args.resolution, fov=args.fov)
+    res = vpq_jax.view_measures(mesh, view)
+    if args.json:
+        extra = {"eye": eye, "fov": view.fov, "resolution": view.resolution}
+        print(json.dumps({**res, **extra, "faces": mesh.num_faces, "mesh": mesh.name}))
+        return 0
+    print(
+        f"{mesh.name}: {mesh.num_faces} faces, eye {eye}, fov {view.fov:.4g} degrees, "
+        f"{view.resolution}x{view.resolution} pixels"
+    )
+    for key in ("entropy", "entropy_background", "kl", "heuristic"):
+        print(f"  {key:<20}{res[key]:.6g}")
+    print(f"  {'visible_faces':<20}{res['visible_faces']}")
+    return 0
+
+
+def _cmd_sphere(args: argparse.Namespace) -> int:
+    _check_out(args.out)
+    return _sphere_job(load(args.mesh), args)
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    _check_out(args.out)
+    return _sphere_job(load("demo:mug"), args)
+
+
+def _check_out(out: str) -> None:
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise NotADirectoryError(f"output path exists and is not a directory: {out}")
+
+
+def _sphere_job(mesh: Any, args: argparse.Namespace) -> int:
+    """Sweep, pick best/worst, render, then write sphere.png, best.png, worst.png and
+    sphere.json into ``args.out``."""
+    import numpy as np
+
+    import vpq_jax
+    from vpq_jax._plot import plot_sphere
+    from vpq_jax._progress import Progress
+    from vpq_jax._render import save_image, shade
+
+    for opt in ("views", "resolution"):
+        if getattr(args, opt) < 1:
+            raise ValueError(f"--{opt} must be a positive integer, got {getattr(args, opt)}")
+    dirs = vpq_jax.sphere_points(args.views, args.kind)
+    eyes = vpq_jax.viewpoints(mesh, dirs, args.distance_factor)
+    bar = Progress(len(eyes), f"{mesh.name}: views", enabled=not args.quiet)
+    try:
+        sweep = vpq_jax.exact_sweep(mesh, eyes, resolution=args.resolution, progress=bar)
+    finally:
+        bar.close()
+    values = sweep[args.measure]
+    maximise = vpq_jax.MAXIMISE[args.measure]
+    best = int(np.argmax(values) if maximise else np.argmin(values))
+    worst = int(np.argmin(values) if maximise else np.argmax(values))
+    views = {
+        name: vpq_jax.exact_view(mesh, eyes[i], resolution=args.resolution)
+        for name, i in (("best", best), ("worst", worst))
+    }
+    renders = {name: shade(mesh, view) for name, view in views.items()}
+    record = {
+        "mesh": mesh.name,
+        "faces": mesh.num_faces,
+        "degenerate_faces": int(mesh.degenerate.sum()),
+        "center": mesh.center.tolist(),
+        "radius": mesh.radius,
+        "distance_factor": args.distance_factor,
+        "distance": args.distance_factor * mesh.radius,
+        "resolution": args.resolution,
+        "fov": views["best"].fov,  # fitted to the bounding sphere, the same for every view
+        "kind": args.kind,
+        "views": len(eyes),
+        "measure": args.measure,
+        "maximise": maximise,
+        "best_index": best,
+        "worst_index": worst,
+        "directions": dirs.tolist(),
+        "eyes": eyes.tolist(),
+        "measures": {k: v.tolist() for k, v in sweep.items()},
+    }
+    label = args.measure
+    title = f"{mesh.name}: {label} over {len(eyes)} viewpoints ({args.kind})"
+    with _staged(args.out) as tmp:
+        plot_sphere(
+            dirs,
+            values,
+            label=label,
+            path=os.path.join(tmp, "sphere.png"),
+            maximise=maximise,
+            title=title,
+        )
+        for name, rgb in renders.items():
+            save_image(os.path.join(tmp, f"{name}.png"), rgb)
+        with open(os.path.join(tmp, "sphere.json"), "w") as fh:
+            fh.write(_json_lines(record))
+    for name, i in (("best", best), ("worst", worst)):
+        d = ", ".join(f"{x:+.3f}" for x in dirs[i])
+        print(f"{name:<5} {label} = {values[i]:.6g} at view {i}, direction ({d})")
+    for f in ("sphere.png", "best.png", "worst.png", "sphere.json"):
+        print(f"wrote {os.path.join(args.out, f)}")
+    return 0
+
+
+def _json_lines(record: dict[str, Any]) -> str:
+    """JSON with one top-level key per line and each value compact."""
+    rows = (f" {json.dumps(k)}: {json.dumps(v)}" for k, v in record.items())
+    return "{\n" + ",\n".join(rows) + "\n}\n"
+
+
+@contextlib.contextmanager
+def _staged(out: str) -> Iterator[str]:
+    """A temporary directory inside ``out``; its files are moved into ``out`` on success,
+    and it is removed either way (so a failure adds no files to ``out``)."""
+    import shutil
+    import tempfile
+
+    created = not os.path.exists(out)
+    os.makedirs(out, exist_ok=True)
+    tmp = tempfile.mkdtemp(prefix=".vpq-tmp-", dir=out)
+    try:
+        yield tmp
+        for name in sorted(os.listdir(tmp)):
+            os.replace(os.path.join(tmp, name), os.path.join(out, name))
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if created:
+            with contextlib.suppress(OSError):
+                os.rmdir(out)
+        raise
+    shutil.rmtree(tmp, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

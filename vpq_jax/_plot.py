@@ -1,0 +1,170 @@
+"""The viewpoint sphere coloured by a measure, as two opposite hemispheres side by side.
+
+Like Sbert et al. 2005 (Fig. 2 c-d): orthographic pictures of the unit sphere of view
+directions seen from +z ("front") and from -z ("back"), each with +y up. Every pixel of a
+disk is a direction; its colour interpolates the measure at the nearest sample directions
+with von Mises (spherical Gaussian) weights.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+from jaxtyping import Float
+
+_DISK_PIXELS = 321
+_NEIGHBOURS = 6
+_EXTRA_MARKERS = ("o", "D", "s", "^", "v", "P")
+
+
+def hemisphere_directions(pixels: int, sign: float) -> tuple[np.ndarray, np.ndarray]:
+    """Directions (pixels, pixels, 3) of an orthographic picture of the unit sphere seen
+    from ``sign * z`` with +y up (NaN outside the disk), and the inside-disk mask.
+
+    From +z the picture's right is +x; from -z it is -x (the camera is turned round)."""
+    u = (np.arange(pixels) + 0.5) / pixels * 2.0 - 1.0
+    x, y = np.meshgrid(u, -u)  # row 0 at the top: y = +1
+    r2 = x * x + y * y
+    inside = r2 <= 1.0
+    z = np.sqrt(np.clip(1.0 - r2, 0.0, None))
+    d = np.stack([sign * x, y, sign * z], axis=-1)
+    d[~inside] = np.nan
+    return d, inside
+
+
+def interpolate(
+    directions: Float[np.ndarray, "n 3"],
+    values: Float[np.ndarray, " n"],
+    queries: Float[np.ndarray, "m 3"],
+    k: int = _NEIGHBOURS,
+) -> Float[np.ndarray, " m"]:
+    """Values at unit ``queries`` from the ``k`` nearest samples, von Mises weighted with a
+    width of half the mean sample spacing sqrt(4 pi / n)."""
+    from scipy.spatial import cKDTree
+
+    n = len(directions)
+    k = min(k, n)
+    sigma = 0.5 * np.sqrt(4 * np.pi / n)
+    chord, idx = cKDTree(directions).query(queries, k=k)
+    chord, idx = chord.reshape(len(queries), k), idx.reshape(len(queries), k)
+    cos = 1.0 - 0.5 * chord**2
+    logw = (cos - 1.0) / sigma**2
+    w = np.exp(logw - logw.max(axis=1, keepdims=True))
+    return (w * values[idx]).sum(axis=1) / w.sum(axis=1)
+
+
+def plot_sphere(
+    directions: Float[np.ndarray, "n 3"],
+    values: Float[np.ndarray, " n"],
+    *,
+    label: str,
+    path: str | os.PathLike[str],
+    maximise: bool,
+    title: str | None = None,
+    marks: dict[str, np.ndarray] | None = None,
+) -> None:
+    """Save a picture of ``values`` over the viewpoint sphere.
+
+    Args:
+        directions: (n, 3) sample view directions (normalised here).
+        values: (n,) the measure at each direction; non-finite samples are left out.
+        label: the measure's name, for the colour bar.
+        path: output image file (PNG usually).
+        maximise: whether higher values are better; the best sample is starred, the worst
+            crossed, and the colour map runs so that better is always brighter.
+        title: figure title; a default names the measure and the sample count.
+        marks: extra labelled (3,) directions to mark (e.g. an optimiser's result).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    d = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
+    v = np.asarray(values, dtype=np.float64).reshape(-1)
+    if len(d) != len(v):
+        raise ValueError(f"directions has {len(d)} rows but values has {len(v)}")
+    ok = np.isfinite(v) & np.all(np.isfinite(d), axis=1) & (np.linalg.norm(d, axis=1) > 0)
+    if not ok.any():
+        raise ValueError("no finite values to plot")
+    d, v = d[ok], v[ok]
+    d = d / np.linalg.norm(d, axis=1, keepdims=True)
+    best = int(np.argmax(v) if maximise else np.argmin(v))
+    worst = int(np.argmin(v) if maximise else np.argmax(v))
+    cmap = plt.get_cmap("viridis" if maximise else "viridis_r").copy()
+    cmap.set_bad(alpha=0.0)
+    vmin, vmax = float(v.min()), float(v.max())
+    if vmax <= vmin:
+        vmin, vmax = vmin - 0.5, vmax + 0.5
+
+    fig, axes = plt.subplots(1, 2, figsize=(10.0, 4.6), dpi=110)
+    for ax, sign, name in zip(axes, (1.0, -1.0), ("front (+z)", "back (-z)"), strict=True):
+        q, inside = hemisphere_directions(_DISK_PIXELS, sign)
+        img = np.full(inside.shape, np.nan)
+        img[inside] = interpolate(d, v, q[inside])
+        im = ax.imshow(img, cmap=cmap, vmin=vmin, vmax=vmax, extent=(-1, 1, -1, 1))
+        _decorate(ax, sign, name)
+        for key, (vec, style) in {
+            "best": (d[best], dict(marker="*", s=320, c="red", edgecolors="white")),
+            "worst": (d[worst], dict(marker="X", s=150, c="white", edgecolors="black")),
+        }.items():
+            _mark(ax, sign, vec, label=key, **style)
+        for i, (name_i, vec) in enumerate((marks or {}).items()):
+            marker = _EXTRA_MARKERS[i % len(_EXTRA_MARKERS)]
+            style = dict(marker=marker, s=90, c=f"C{i + 1}", edgecolors="black")
+            _mark(ax, sign, np.asarray(vec, dtype=np.float64), label=name_i, **style)
+
+    bar = fig.colorbar(im, ax=axes, shrink=0.8, pad=0.03)
+    bar.set_label(f"{label} ({'higher' if maximise else 'lower'} is better)")
+    if not maximise:
+        bar.ax.invert_yaxis()  # better values at the top, as for a maximised measure
+    from matplotlib.lines import Line2D
+
+    def handle(marker: str, size: float, colour: str) -> Line2D:
+        return Line2D([], [], ls="none", marker=marker, ms=size, mfc=colour, mec="black")
+
+    handles = [handle("*", 16, "red"), handle("X", 11, "white")]
+    names = [f"best {label} = {v[best]:.4g}", f"worst {label} = {v[worst]:.4g}"]
+    for i, name_i in enumerate(marks or {}):
+        handles.append(handle(_EXTRA_MARKERS[i % len(_EXTRA_MARKERS)], 9, f"C{i + 1}"))
+        names.append(name_i)
+    fig.legend(
+        handles,
+        names,
+        loc="lower center",
+        ncol=len(names),
+        frameon=False,
+        bbox_to_anchor=(0.45, 0.0),
+    )
+    fig.suptitle(title or f"{label} over {len(v)} viewpoints", fontsize=13)
+    fig.savefig(os.fspath(path), bbox_inches="tight")
+    plt.close(fig)
+
+
+def _decorate(ax, sign: float, name: str) -> None:
+    """Rim, faint graticule (elevations 30 and 60 degrees, azimuths every 45) and axes."""
+    t = np.linspace(0, 2 * np.pi, 200)
+    ax.plot(np.cos(t), np.sin(t), color="black", lw=1.0)
+    for elev in (30, 60):
+        r = np.cos(np.radians(elev))
+        ax.plot(r * np.cos(t), r * np.sin(t), color="white", lw=0.5, alpha=0.5)
+    for az in np.radians(np.arange(0, 180, 45)):
+        ax.plot([-np.cos(az), np.cos(az)], [-np.sin(az), np.sin(az)], "w-", lw=0.5, alpha=0.5)
+    ax.annotate("+x", xy=(sign * 1.0, 0), xytext=(sign * 1.12, 0), ha="center", va="center")
+    ax.annotate("+y", xy=(0, 1.0), xytext=(0, 1.1), ha="center", va="center")
+    ax.set_title(name)
+    ax.set_xlim(-1.2, 1.2)
+    ax.set_ylim(-1.2, 1.2)
+    ax.set_aspect("equal")
+    ax.axis("off")
+
+
+def _mark(ax, sign: float, vec: np.ndarray, *, label: str, **style) -> None:
+    """Mark a direction on the hemisphere it belongs to (z >= 0 front, z < 0 back)."""
+    n = np.linalg.norm(vec)
+    if not n > 0:
+        return
+    x, y, z = vec / n
+    if (z >= 0) == (sign > 0):
+        ax.scatter([sign * x], [y], zorder=5, linewidths=1.0, label=label, **style)

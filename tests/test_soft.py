@@ -1,0 +1,110 @@
+"""The soft model (work in progress, issue 7): checked against an independent numpy float64
+implementation of the same formula, and against the exact pass where there is no occlusion."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import trimesh
+from conftest import triangle_solid_angle
+
+import vpq_jax as vq
+from vpq_jax._soft import SoftModel
+from vpq_jax._solid_angle import atan2
+
+
+@pytest.fixture(scope="module")
+def sphere_mesh():
+    return vq.load_mesh(trimesh.creation.icosphere(2))  # convex, closed, 320 faces
+
+
+@pytest.fixture(scope="module")
+def scene_mesh():
+    box = trimesh.creation.box((1.0, 1.0, 1.0))
+    plate = trimesh.creation.box((3.0, 0.1, 3.0))
+    plate.apply_translation([0.0, -0.6, 0.0])
+    return vq.load_mesh(trimesh.util.concatenate([box, plate]))  # occlusion
+
+
+def numpy_soft(model: SoftModel, mesh: vq.Mesh, eye: np.ndarray) -> np.ndarray:
+    """The soft formula of `_soft`'s docstring, written again in numpy float64."""
+    e = (eye - mesh.center) / mesh.radius
+    tri = (mesh.triangles - mesh.center) / mesh.radius
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    c = tri.mean(axis=1)
+    side = np.einsum("ij,ij->i", n, e - c)
+    omega = np.sign(side) * triangle_solid_angle(e, tri)
+    d2 = ((e - c) ** 2).sum(1)
+    delta = model.width * np.linalg.norm(n, axis=1) / (2 * d2)
+    t = np.abs(omega) / np.where(delta > 0, delta, 1)
+    mag = np.where(np.abs(omega) < delta, delta * t * t * (2 - t), np.abs(omega))
+    u = e / np.linalg.norm(e)
+    dirs = np.asarray(model.sample_dirs, np.float64)
+    sims = dirs @ u
+    order = np.argsort(-sims)[: model.k + 1]
+    kern = np.exp(model.kappa * (sims[order] - 1))
+    w = kern[:-1] - kern[-1]
+    rows = np.asarray(model.masks)[order[:-1]].astype(np.int64)
+    same = (rows >= 128) == (omega < 0)[None]
+    m = np.where(same, (rows & 127) / 127.0, 0.0)
+    eps = 1e-3 * w.sum()
+    fallback = np.where(omega < 0, 0.0 if model.closed else 1.0, 1.0)
+    vis = ((w[:, None] * m).sum(0) + eps * fallback) / ((w[:, None] * same).sum(0) + eps)
+    return mag * vis
+
+
+def test_fast_atan2_matches_numpy():
+    # reference: numpy's float64 arctan2; the polynomial is good to ~2e-7 relative
+    rng = np.random.default_rng(1)
+    y = (rng.normal(size=20000) * np.exp(3 * rng.normal(size=20000))).astype(np.float32)
+    x = rng.normal(size=20000).astype(np.float32)
+    got = np.asarray(jax.jit(atan2)(jnp.asarray(y), jnp.asarray(x)))
+    ref = np.arctan2(y.astype(np.float64), x.astype(np.float64))
+    assert np.max(np.abs(got - ref)) < 1e-6
+
+
+@pytest.mark.parametrize("name", ["sphere_mesh", "scene_mesh"])
+def test_jitted_vmapped_batch_matches_numpy_float64(name, request):
+    mesh = request.getfixturevalue(name)
+    model = SoftModel.build(mesh, samples=162, points=4000)
+    eyes = vq.viewpoints(mesh, vq.sphere_points(64), 2.5)
+    fn = jax.jit(jax.vmap(lambda m, e: m.solid_angles(e), in_axes=(None, 0)))
+    got = np.asarray(fn(model, jnp.asarray(eyes, jnp.float32)))
+    assert got.dtype == np.float32
+    ref = np.stack([numpy_soft(model, mesh, e) for e in eyes])
+    scale = ref.max()
+    assert np.max(np.abs(got - ref)) < 2e-5 * scale
+
+
+def test_soft_equals_exact_without_occlusion(sphere_mesh):
+    # a convex closed mesh hides nothing but its back faces: soft = unoccluded front-face
+    # solid angles, which the exact pass converges to (tests/test_exact.py)
+    model = SoftModel.build(sphere_mesh, samples=162, points=2000, width=0.0)
+    for eye in vq.viewpoints(sphere_mesh, vq.sphere_points(4)):
+        soft = np.asarray(model.solid_angles(jnp.asarray(eye, jnp.float32)))
+        exact = vq.exact_view(sphere_mesh, eye, resolution=1024).solid_angles
+        assert np.abs(soft - exact).sum() / exact.sum() < 1e-3
+        s = model.measures(jnp.asarray(eye, jnp.float32))
+        assert abs(float(s["entropy"]) - float(vq.entropy(exact))) < 1e-3
+        kl_exact = float(vq.kl(exact, sphere_mesh.face_areas))
+        assert abs(float(s["kl"]) - kl_exact) < 1e-3
+
+
+def test_gradients_finite_including_edge_on_views(scene_mesh):
+    model = SoftModel.build(scene_mesh, samples=162, points=4000)
+    rng = np.random.default_rng(3)
+    dirs = rng.normal(size=(200, 3))
+    # add eyes in the planes of the boxes' faces: faces exactly edge-on
+    dirs[:6] = [[1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 0], [0, 1, 1], [1, 0, 1]]
+    eyes = jnp.asarray(vq.viewpoints(scene_mesh, dirs), jnp.float32)
+    for name in ("kl", "entropy", "entropy_background", "heuristic"):
+        g = jax.jit(jax.vmap(jax.grad(lambda e, n=name: model.measure(e, n))))(eyes)
+        assert np.all(np.isfinite(np.asarray(g))), name
+
+
+def test_sweep_matches_single_views(scene_mesh):
+    model = SoftModel.build(scene_mesh, samples=162, points=4000)
+    eyes = jnp.asarray(vq.viewpoints(scene_mesh, vq.sphere_points(40)), jnp.float32)
+    sweep = model.sweep(eyes, batch_size=16)
+    one = [float(model.measure(e, "kl")) for e in eyes[:5]]
+    assert np.allclose(np.asarray(sweep["kl"])[:5], one, rtol=1e-5)

@@ -71,30 +71,42 @@ class ExactRenderer:
         self.mesh = mesh
         local = (mesh.vertices - mesh.center) / mesh.radius
         self._scene = rtcore_scene.EmbreeScene()
-        TriangleMesh(self._scene, local[mesh.faces].astype(np.float32))
-        self._pixels: dict[tuple[int, float], np.ndarray] = {}
+        TriangleMesh(self._scene, local.astype(np.float32), mesh.faces.astype(np.int32))
+        # per (resolution, fov): camera-frame unit ray directions (float32) and pixel solid
+        # angles; fov is rounded so that eyes at the same distance share an entry
+        self._pixels: dict[tuple[int, float], tuple[np.ndarray, np.ndarray]] = {}
+
+    def _pixel_data(self, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
+        key = (camera.resolution, round(camera.fov, 9))
+        if key not in self._pixels:
+            if len(self._pixels) >= 16:
+                self._pixels.pop(next(iter(self._pixels)))
+            frame = Camera(
+                np.zeros(3), np.array([0.0, 0.0, 1.0]), camera.fov, camera.resolution,
+                np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0]),
+            )
+            dirs = pixel_directions(frame).reshape(-1, 3).astype(np.float32)
+            self._pixels[key] = (dirs, pixel_solid_angles(camera))
+        return self._pixels[key]
 
     def cast(self, camera: Camera) -> Int[np.ndarray, "rows cols"]:
         """Item buffer of one camera."""
         r = camera.resolution
-        d = pixel_directions(camera).reshape(-1, 3)
+        local_dirs, _ = self._pixel_data(camera)
+        basis = np.stack([camera.right, camera.up, camera.forward]).astype(np.float32)
+        d = local_dirs @ basis  # rows: x right + y up + z forward, unit length
         o = (camera.eye - self.mesh.center) / self.mesh.radius
         # Start each ray where it can first meet the (unit) bounding sphere: hit distances
         # stay O(1), so float32 can tell a silhouette's front face from the back face behind
         # it even when the eye is 1000 radii away (at t ~ 1000, one float32 ulp is 1e-4).
-        t0 = max(0.0, float(np.linalg.norm(o)) - 1.0 - 1e-3)
-        origins = (o + t0 * d).astype(np.float32)
-        ids = self._scene.run(origins, d.astype(np.float32))
+        t0 = np.float32(max(0.0, float(np.linalg.norm(o)) - 1.0 - 1e-3))
+        origins = o.astype(np.float32) + t0 * d
+        ids = self._scene.run(origins, d)
         return np.asarray(ids, dtype=np.int32).reshape(r, r)
 
     def view(self, camera: Camera) -> ExactView:
         ids = self.cast(camera)
-        key = (camera.resolution, camera.fov)
-        if key not in self._pixels:
-            if len(self._pixels) > 8:
-                self._pixels.clear()
-            self._pixels[key] = pixel_solid_angles(camera)
-        omega = self._pixels[key]
+        _, omega = self._pixel_data(camera)
         hit = ids >= 0
         if not hit.any():
             raise EmptyViewError(

@@ -9,6 +9,7 @@ no face removal, no reordering.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import os
 import sys
 import warnings
@@ -223,29 +224,57 @@ def _caller_stacklevel() -> int:
 
 
 def bounding_sphere(points: Float[np.ndarray, "n 3"]) -> tuple[np.ndarray, float]:
-    """Minimum enclosing sphere of ``points`` (trimesh.nsphere, which uses qhull).
+    """Minimum enclosing sphere of ``points``, exact (to rounding).
 
-    Flat (coplanar) point sets get the minimum enclosing circle in their plane, collinear
-    ones the segment's midpoint. The sphere is unique and depends on distances only, so it
-    moves with the mesh under rotation, translation and uniform scaling, which keeps every
-    measure invariant to them.
+    Pivoting: keep the support set S (at most 4 points) of the current minimal ball, add the
+    farthest point outside it, solve the small problem S + {p} by brute force, repeat. The
+    radius grows at every step, so it ends, after a few dozen O(n) numpy passes. Flat and
+    collinear sets are handled by the 3- and 2-point balls. The sphere is unique and moves
+    with the mesh under rotation, translation and uniform scaling, which keeps every measure
+    invariant to them.
     """
-    pts = np.unique(points, axis=0)
-    mean = pts.mean(axis=0)
-    centred = pts - mean
-    _, sv, vt = np.linalg.svd(centred, full_matrices=False)
-    rank = int((sv > 1e-12 * max(sv[0], 1e-300)).sum())
-    if rank == 0:
-        return mean, 0.0
-    if rank == 1:
-        t = centred @ vt[0]
-        center = mean + vt[0] * (t.max() + t.min()) / 2
-    else:
-        basis = vt[:rank]
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            c_low, _ = trimesh.nsphere.minimum_nsphere(centred @ basis.T)
-        center = mean + np.asarray(c_low, dtype=np.float64) @ basis
-    # guard against qhull's tolerance: grow to cover every point exactly
-    radius = float(np.linalg.norm(pts - center, axis=1).max())
-    return np.asarray(center, dtype=np.float64), radius
+    pts = np.asarray(points, dtype=np.float64)
+    scale = float(np.abs(pts - pts[0]).max())
+    if scale == 0:
+        return pts[0].copy(), 0.0
+    x = (pts - pts[0]) / scale  # well-conditioned frame for the small solves
+    far = x[np.argmax(np.linalg.norm(x, axis=1))]
+    support = [x[0], far]
+    center, radius = (x[0] + far) / 2, np.linalg.norm(far - x[0]) / 2
+    for _ in range(1000):
+        d = np.linalg.norm(x - center, axis=1)
+        i = int(np.argmax(d))
+        if d[i] <= radius * (1 + 1e-12) + 1e-15:
+            break
+        center, radius, support = _small_ball([*support, x[i]])
+    radius = float(np.linalg.norm(x - center, axis=1).max())  # cover every point exactly
+    return pts[0] + center * scale, radius * scale
+
+
+def _small_ball(s: list[np.ndarray]) -> tuple[np.ndarray, float, list[np.ndarray]]:
+    """Minimal ball of at most 5 points, by trying the balls through 1..4 of them."""
+    best: tuple[np.ndarray, float, list[np.ndarray]] | None = None
+    pts = np.array(s)
+    for k in range(1, min(4, len(s)) + 1):
+        for idx in itertools.combinations(range(len(s)), k):
+            ball = _ball_through(pts[list(idx)])
+            if ball is None or (best is not None and ball[1] >= best[1]):
+                continue
+            c, r = ball
+            if np.all(np.linalg.norm(pts - c, axis=1) <= r * (1 + 1e-10) + 1e-14):
+                best = (c, r, [pts[j] for j in idx])
+    assert best is not None  # the ball through the two farthest points always qualifies
+    return best
+
+
+def _ball_through(p: np.ndarray) -> tuple[np.ndarray, float] | None:
+    """Smallest ball with all of ``p`` (1-4 points) on its boundary; None if degenerate."""
+    if len(p) == 1:
+        return p[0], 0.0
+    a = p[1:] - p[0]  # centre c = p0 + a^T lam with (a a^T) lam = |a|^2 / 2
+    gram = a @ a.T
+    rhs = 0.5 * (a * a).sum(axis=1)
+    if abs(np.linalg.det(gram)) < 1e-18 * max(1.0, float(np.trace(gram))) ** len(a):
+        return None
+    c = p[0] + np.linalg.solve(gram, rhs) @ a
+    return c, float(np.linalg.norm(p[0] - c))

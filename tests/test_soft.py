@@ -44,7 +44,7 @@ def numpy_soft(model: SoftModel, mesh: vq.Mesh, eye: np.ndarray) -> np.ndarray:
     order = np.argsort(-sims)[: model.k + 1]
     kern = np.exp(model.kappa * (sims[order] - 1))
     w = kern[:-1] - kern[-1]
-    rows = np.asarray(model.masks)[order[:-1]].astype(np.int64)
+    rows = np.asarray(model.masks)[order[:-1]][:, np.asarray(model.inverse)].astype(np.int64)
     same = (rows >= 128) == (omega < 0)[None]
     m = np.where(same, (rows & 127) / 127.0, 0.0)
     eps = 1e-3 * w.sum()

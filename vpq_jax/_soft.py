@@ -25,12 +25,12 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Bool, Float, UInt8
+from jaxtyping import Array, Bool, Float, Int, UInt8
 
 from ._measures import plogq
 from ._mesh import Mesh
 from ._occlusion import BACK_BIT, LEVELS, MaskBuilder, is_closed, sample_points
-from ._solid_angle import FORMS, FaceTable, signed_solid_angles, smooth_abs
+from ._solid_angle import FaceTable, signed_solid_angles, smooth_abs, split_faces
 from ._viewpoints import DEFAULT_DISTANCE_FACTOR, sphere_points
 
 SOFT_MEASURES = ("entropy", "entropy_background", "kl", "heuristic")
@@ -40,7 +40,13 @@ FOUR_PI = 4.0 * np.pi
 class SoftModel(eqx.Module):
     """Soft visible solid angles of one mesh. Build with `SoftModel.build`."""
 
-    faces: FaceTable
+    # Faces are held in an internal order: those with the exact form first, then those with
+    # the point form (`order[i]` is the mesh face at internal position i). Per-face arrays
+    # below use the internal order; `solid_angles` returns mesh order.
+    exact_faces: FaceTable
+    point_faces: FaceTable
+    order: Int[Array, " faces"]
+    inverse: Int[Array, " faces"]
     log_q: Float[Array, " faces"]  # log(A_i / A_T), 0 for degenerate faces
     valid: Float[Array, " faces"]  # 1 for non-degenerate faces
     masks: UInt8[Array, "samples faces"]
@@ -63,7 +69,7 @@ class SoftModel(eqx.Module):
         points: int | None = None,
         k: int = 6,
         kappa: float | None = None,
-        form: str = "exact",
+        form: str = "auto",
         width: float = 0.02,
         distance_factor: float = DEFAULT_DISTANCE_FACTOR,
         resolution: int = 512,
@@ -80,15 +86,17 @@ class SoftModel(eqx.Module):
             k: sample directions interpolated per eye.
             kappa: von Mises-Fisher concentration; default 2 / s^2 with s the mean
                 spacing of the sample directions, so the kernel's scale is one spacing.
-            form: "exact" (triangle solid angle) or "point" (A cos / d^2).
+            form: "exact" (triangle solid angle), "point" (A cos / d^2 at the centroid) or
+                "auto" (exact for faces wider than `AUTO_EXACT_EXTENT` bounding radii,
+                point for the rest, whose relative error is then ~1e-6).
             width: back-face clamp width, in units of cos(theta).
             distance_factor: sample eyes at ``center + distance_factor * radius * d``.
             resolution: image side the soft heuristic imitates (pixels).
             seed: seed of the surface sample points.
             dtype: float32 (default) or float64 (needs ``jax_enable_x64``).
         """
-        if form not in FORMS:
-            raise ValueError(f"unknown solid angle form {form!r}: use one of {FORMS}")
+        exact_idx, point_idx = split_faces(mesh, form)
+        order = np.concatenate([exact_idx, point_idx])
         if not isinstance(samples, (int, np.integer)) or samples < k + 1:
             raise ValueError(f"samples must be an integer > k = {k}, got {samples!r}")
         if not isinstance(k, (int, np.integer)) or k < 1:
@@ -107,10 +115,13 @@ class SoftModel(eqx.Module):
         q = mesh.face_areas / mesh.face_areas.sum()
         log_q = np.log(np.where(q > 0, q, 1.0))
         return SoftModel(
-            faces=FaceTable.build(mesh, dtype),
-            log_q=jnp.asarray(log_q, dtype),
-            valid=jnp.asarray(~mesh.degenerate, dtype),
-            masks=jnp.asarray(masks),
+            exact_faces=FaceTable.build(mesh, dtype, exact_idx),
+            point_faces=FaceTable.build(mesh, dtype, point_idx),
+            order=jnp.asarray(order, jnp.int32),
+            inverse=jnp.asarray(np.argsort(order), jnp.int32),
+            log_q=jnp.asarray(log_q[order], dtype),
+            valid=jnp.asarray(~mesh.degenerate[order], dtype),
+            masks=jnp.asarray(masks[:, order]),
             sample_dirs=jnp.asarray(dirs, dtype),
             center=jnp.asarray(mesh.center, dtype),
             radius=jnp.asarray(mesh.radius, dtype),
@@ -123,6 +134,12 @@ class SoftModel(eqx.Module):
             build_seconds=time.perf_counter() - t0,
         )
 
+    def _magnitude(self, omega: Array, inv_scale: Array) -> Array:
+        """|omega| smoothed at edge-on within ``width`` (plain |omega| for width 0)."""
+        if self.width == 0:
+            return jnp.abs(omega)
+        return smooth_abs(omega, inv_scale * (1.0 / self.width))
+
     @property
     def num_faces(self) -> int:
         return int(self.log_q.shape[0])
@@ -134,46 +151,68 @@ class SoftModel(eqx.Module):
             raise ValueError(f"eye must have shape (3,), got {eye.shape}; vmap for batches")
         return (eye - self.center) / self.radius
 
-    def visibility(
+    def visibility(self, eye: Float[Array, "3"]) -> Float[Array, " faces"]:
+        """Soft visible fraction in [0, 1] of the side of each face that looks at ``eye``
+        (mesh face order)."""
+        omega, _ = self._signed(self.local(eye))
+        return self._visibility(eye, omega < 0)[self.inverse]
+
+    def _visibility(
         self, eye: Float[Array, "3"], back: Bool[Array, " faces"]
     ) -> Float[Array, " faces"]:
-        """Soft visible fraction in [0, 1] of the side of each face that looks at ``eye``
-        (``back``: that side is the back), from the k nearest sample views that see the
-        same side. Without such samples: 1 for a front side, and for a back side 0 if the
-        mesh is closed, else 1."""
+        """Internal order. The visible fraction of the side of each face that looks at
+        ``eye`` (``back``: that side is the back), from the k nearest sample views that see
+        the same side. Without such samples: 1 for a front side, and for a back side 0 if
+        the mesh is closed, else 1."""
         e = self.local(eye)
         u = e / jnp.linalg.norm(e)
         sims, idx = jax.lax.top_k(self.sample_dirs @ u, self.k + 1)
         kern = jnp.exp(self.kappa * (sims - 1.0))
         w = kern[: self.k] - kern[self.k]
-        rows = self.masks[idx[: self.k]]  # (k, F) uint8
-        same = (rows >= BACK_BIT) == back[None, :]
-        m = jnp.where(same, (rows & LEVELS).astype(w.dtype) * (1.0 / LEVELS), 0.0)
-        wsame = jnp.where(same, w[:, None], 0.0)
         eps = 1e-3 * (w.sum() + 1e-30)
+        num = jnp.zeros(back.shape, w.dtype)
+        den = jnp.zeros(back.shape, w.dtype)
+        for j in range(self.k):  # unrolled: one elementwise fusion, no (k, F) temporary
+            row = self.masks[idx[j]]
+            same = (row >= BACK_BIT) == back
+            num = num + jnp.where(same, w[j] * (1.0 / LEVELS), 0.0) * (row & LEVELS).astype(w.dtype)
+            den = den + jnp.where(same, w[j], 0.0)
         fallback = jnp.where(back, 0.0 if self.closed else 1.0, 1.0)
-        return ((w[:, None] * m).sum(0) + eps * fallback) / (wsame.sum(0) + eps)
+        return (num + eps * fallback) / (den + eps)
+
+    def _signed(self, e: Float[Array, "3"]) -> tuple[Array, Array]:
+        oe, ie = signed_solid_angles(self.exact_faces, e, "exact")
+        op, ip = signed_solid_angles(self.point_faces, e, "point")
+        return jnp.concatenate([oe, op]), jnp.concatenate([ie, ip])
+
+    def _internal(self, eye: Float[Array, "3"], visibility: Array | None = None) -> Array:
+        """Soft solid angles in the internal face order."""
+        omega, inv_scale = self._signed(self.local(eye))
+        vis = self._visibility(eye, omega < 0) if visibility is None else visibility
+        return self._magnitude(omega, inv_scale) * vis
 
     def unoccluded(self, eye: Float[Array, "3"]) -> Float[Array, " faces"]:
-        """Solid angles of the face sides facing ``eye`` without occlusion (two-sided)."""
-        omega, scale = signed_solid_angles(self.faces, self.local(eye), self.form)
-        return smooth_abs(omega, self.width * scale)
+        """Solid angles of the face sides facing ``eye`` without occlusion (two-sided),
+        in mesh face order."""
+        omega, inv_scale = self._signed(self.local(eye))
+        return self._magnitude(omega, inv_scale)[self.inverse]
 
     def solid_angles(
         self, eye: Float[Array, "3"], visibility: Float[Array, " faces"] | None = None
     ) -> Float[Array, " faces"]:
-        """Soft visible solid angle of every face from ``eye`` (3,), steradians.
+        """Soft visible solid angle of every face from ``eye`` (3,), steradians, in mesh
+        face order.
 
-        ``visibility`` replaces the interpolated masks (e.g. exact masks at this eye from
-        `exact_visibility`, held constant with `jax.lax.stop_gradient`).
+        ``visibility`` (mesh face order) replaces the interpolated masks, e.g. exact visible
+        fractions at this eye from `exact_visibility`, held constant by the caller with
+        `jax.lax.stop_gradient`.
         """
-        omega, scale = signed_solid_angles(self.faces, self.local(eye), self.form)
-        vis = self.visibility(eye, omega < 0) if visibility is None else visibility
-        return smooth_abs(omega, self.width * scale) * vis
+        vis = None if visibility is None else jnp.asarray(visibility)[self.order]
+        return self._internal(eye, vis)[self.inverse]
 
     def measures(self, eye: Float[Array, "3"]) -> dict[str, Float[Array, ""]]:
         """All soft measures at one eye, from three fused sums over faces."""
-        a = self.solid_angles(eye)
+        a = self._internal(eye)
         s0 = a.sum()
         s1 = plogq(a, a).sum()
         s2 = (a * self.log_q).sum()

@@ -29,7 +29,31 @@ from jaxtyping import Array, Float
 
 from ._mesh import Mesh
 
-FORMS = ("exact", "point")
+FORMS = ("auto", "exact", "point")
+# form="auto": faces whose extent (largest centroid-to-vertex distance) exceeds this many
+# bounding radii use the exact form, smaller ones the point form. Measured at the default
+# distance (3 radii) the point form's error grows as extent^2: 2.6e-6 (L1, relative) on
+# lucy (extents <= 0.065) and 1.7e-4 on quadknot (<= 0.135), so below 0.02 it is ~1e-6.
+AUTO_EXACT_EXTENT = 0.02
+
+
+def face_extents(mesh: Mesh) -> Float[np.ndarray, " faces"]:
+    """Largest centroid-to-vertex distance of each face, in bounding radii."""
+    r = np.linalg.norm(mesh.triangles - mesh.centroids[:, None, :], axis=2).max(axis=1)
+    return r / mesh.radius
+
+
+def split_faces(mesh: Mesh, form: str) -> tuple[np.ndarray, np.ndarray]:
+    """Face indices for the exact and for the point form under ``form``."""
+    if form not in FORMS:
+        raise ValueError(f"unknown solid angle form {form!r}: use one of {FORMS}")
+    every, none = np.arange(mesh.num_faces), np.zeros(0, dtype=np.int64)
+    if form == "exact":
+        return every, none
+    if form == "point":
+        return none, every
+    big = face_extents(mesh) > AUTO_EXACT_EXTENT
+    return every[big], every[~big]
 
 
 class FaceTable(eqx.Module):
@@ -37,7 +61,7 @@ class FaceTable(eqx.Module):
 
     v: Float[Array, "9 faces"]  # v0x v0y v0z v1x v1y v1z v2x v2y v2z
     n: Float[Array, "3 faces"]  # N = (v1 - v0) x (v2 - v0) = 2 A n
-    nn: Float[Array, " faces"]  # |N| = 2 A
+    inv_nn: Float[Array, " faces"]  # 2 / |N| = 1 / A, 0 for degenerate faces
     d: Float[Array, " faces"]  # N . v0
     sq: Float[Array, "3 faces"]  # |v0|^2, |v1|^2, |v2|^2
     dots: Float[Array, "3 faces"]  # v0.v1, v0.v2, v1.v2
@@ -45,16 +69,18 @@ class FaceTable(eqx.Module):
     csq: Float[Array, " faces"]  # |c|^2
 
     @staticmethod
-    def build(mesh: Mesh, dtype=jnp.float32) -> FaceTable:
-        t = (mesh.triangles - mesh.center) / mesh.radius  # (F, 3, 3), float64
+    def build(mesh: Mesh, dtype=jnp.float32, faces: np.ndarray | None = None) -> FaceTable:
+        """Rows of the faces ``faces`` (indices; all by default), in that order."""
+        idx = np.arange(mesh.num_faces) if faces is None else np.asarray(faces)
+        t = (mesh.triangles[idx] - mesh.center) / mesh.radius  # (F, 3, 3), float64
         v0, v1, v2 = t[:, 0], t[:, 1], t[:, 2]
         n = np.cross(v1 - v0, v2 - v0)
-        n[mesh.degenerate] = 0.0
+        n[mesh.degenerate[idx]] = 0.0
         c = t.mean(axis=1)
         rows = {
             "v": t.reshape(-1, 9).T,
             "n": n.T,
-            "nn": np.linalg.norm(n, axis=1),
+            "inv_nn": _safe_inverse(0.5 * np.linalg.norm(n, axis=1)),
             "d": np.einsum("ij,ij->i", n, v0),
             "sq": np.stack([(v0 * v0).sum(1), (v1 * v1).sum(1), (v2 * v2).sum(1)]),
             "dots": np.stack([(v0 * v1).sum(1), (v0 * v2).sum(1), (v1 * v2).sum(1)]),
@@ -65,50 +91,64 @@ class FaceTable(eqx.Module):
         return FaceTable(**arrays)
 
 
-def atan2(y: Array, x: Array) -> Array:
-    """atan2 from arithmetic only (XLA's CPU atan2 costs ~8 ns a call, this ~1 ns).
+# atan(t) = t + t^3 Q(t^2) on [-1, 1]: Q fitted here (weighted least squares towards minimax
+# relative error, the coefficient of t fixed at 1); float32 relative error <= 2e-7.
+_ATAN_Q = (
+    -0.33332391,
+    0.19974212,
+    -0.14041312,
+    0.09968428,
+    -0.06020245,
+    0.02473356,
+    -0.00482239,
+)
 
-    float32: range reduction to |t| <= tan(pi/8) and the degree-9 odd minimax polynomial
-    of Cephes' atanf (S. Moshier), relative error ~1e-7. float64 uses `jnp.arctan2`.
-    Gradients are finite everywhere except at y = x = 0.
+
+def _atan_unit(t: Array) -> Array:
+    """atan(t) for |t| <= 1 by a polynomial: no branches, no divisions."""
+    z = t * t
+    q = _ATAN_Q[-1]
+    for c in _ATAN_Q[-2::-1]:
+        q = q * z + c
+    return t + t * z * q
+
+
+def atan2(y: Array, x: Array) -> Array:
+    """atan2 from arithmetic only (XLA's CPU atan2 costs ~12 ns a call, this ~1 ns).
+
+    Half-angle form: with s = y / (sqrt(x^2 + y^2) + |x|), |s| <= 1 and no cancellation,
+    atan2(y, x) = 2 atan(s) for x >= 0 and 2 (+-pi/2 - atan(s)) for x < 0, one polynomial
+    for both. float32 relative error ~2e-7; other dtypes use `jnp.arctan2`. Finite
+    gradients except at y = x = 0.
     """
     if x.dtype != jnp.float32:
         return jnp.arctan2(y, x)
-    ay, ax = jnp.abs(y), jnp.abs(x)
-    big = ay > ax  # reduce to t = min/max in [0, 1]
-    hi = jnp.where(big, ay, ax)
-    lo = jnp.where(big, ax, ay)
-    t = lo / jnp.where(hi > 0, hi, 1.0)
-    mid = t > 0.41421356237  # tan(pi/8): atan(t) = pi/4 + atan((t - 1) / (t + 1))
-    r = jnp.where(mid, (t - 1.0) / (t + 1.0), t)
-    z = r * r
-    p = (((8.05374449538e-2 * z - 1.38776856032e-1) * z + 1.99777106478e-1) * z
-         - 3.33329491539e-1) * z * r + r
-    a = jnp.where(mid, 0.78539816339 + p, p)
-    a = jnp.where(big, 1.57079632679 - a, a)
-    a = jnp.where(x < 0, 3.14159265359 - a, a)
-    return jnp.where(y < 0, -a, a)
+    dd = jnp.sqrt(x * x + y * y) + jnp.abs(x)
+    ok = dd > 0
+    a = _atan_unit(jnp.where(ok, y / jnp.where(ok, dd, 1.0), 0.0))
+    half_pi = jnp.where(y < 0, -jnp.pi / 2, jnp.pi / 2)
+    return 2.0 * jnp.where(x < 0, half_pi - a, a)
 
 
-def smooth_abs(x: Array, delta: Array) -> Array:
-    """|x| for |x| >= delta; delta t^2 (2 - t), t = |x| / delta, inside: C^1, 0 at 0.
+def _safe_inverse(x: np.ndarray) -> np.ndarray:
+    return np.where(x > 0, 1.0 / np.where(x > 0, x, 1.0), 0.0)
 
-    Finite gradients everywhere; plain |x| where delta = 0.
-    """
+
+def smooth_abs(x: Array, inv_delta: Array) -> Array:
+    """|x| for |x| >= delta; |x| t (2 - t) = delta t^2 (2 - t), t = |x| / delta, inside:
+    C^1 and 0 at 0. Takes 1 / delta so that no division or `where` on delta is needed
+    (for delta = 0 call `jnp.abs`). Finite gradients everywhere."""
     ax = jnp.abs(x)
-    pos = delta > 0
-    ds = jnp.where(pos, delta, 1.0)
-    t = ax / ds
-    inner = ds * t * t * (2.0 - t)
-    return jnp.where(pos & (ax < ds), inner, ax)
+    t = ax * inv_delta
+    return jnp.where(t < 1.0, ax * t * (2.0 - t), ax)
 
 
 def signed_solid_angles(
     table: FaceTable, e: Float[Array, "3"], form: str = "exact"
 ) -> tuple[Float[Array, " faces"], Float[Array, " faces"]]:
     """Signed unoccluded solid angles from the eye ``e`` (normalised frame), positive where
-    the face's normal points at the eye, and each face's face-on solid angle |N| / (2 d^2)
-    (the unit of the silhouette clamp's width)."""
+    the face's normal points at the eye, and the inverse of each face's face-on solid angle,
+    2 d^2 / |N| (0 for degenerate faces): the unit of the silhouette clamp's width."""
     ee = jnp.dot(e, e)
     v = table.v
     ev0 = e[0] * v[0] + e[1] * v[1] + e[2] * v[2]
@@ -128,8 +168,8 @@ def signed_solid_angles(
     elif form == "point":
         omega = num / (2.0 * dist2 * jnp.sqrt(dist2))
     else:
-        raise ValueError(f"unknown solid angle form {form!r}: use one of {FORMS}")
-    return omega, table.nn / (2.0 * dist2)
+        raise ValueError(f"unknown solid angle form {form!r}: use 'exact' or 'point'")
+    return omega, dist2 * table.inv_nn
 
 
 def solid_angles(
@@ -137,5 +177,5 @@ def solid_angles(
 ) -> Float[Array, " faces"]:
     """Unoccluded solid angles of the face sides facing ``e`` (two-sided), smoothed at
     edge-on within ``width`` (units of cos theta)."""
-    omega, scale = signed_solid_angles(table, e, form)
-    return smooth_abs(omega, width * scale)
+    omega, inv_scale = signed_solid_angles(table, e, form)
+    return smooth_abs(omega, inv_scale / width) if width > 0 else jnp.abs(omega)

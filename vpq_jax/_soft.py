@@ -30,10 +30,12 @@ from jaxtyping import Array, Bool, Float, Int, UInt8
 from ._measures import plogq
 from ._mesh import Mesh
 from ._occlusion import BACK_BIT, LEVELS, MaskBuilder, is_closed, sample_points
-from ._solid_angle import FaceTable, signed_solid_angles, smooth_abs, split_faces
+from ._solid_angle import FaceTable, facing_back, signed_solid_angles, smooth_abs, split_faces
 from ._viewpoints import DEFAULT_DISTANCE_FACTOR, sphere_points
 
 SOFT_MEASURES = ("entropy", "entropy_background", "kl", "heuristic")
+DEFAULT_POINTS = 8192
+RAY_BUDGET = 210_000_000  # default samples x points
 FOUR_PI = 4.0 * np.pi
 
 
@@ -65,7 +67,7 @@ class SoftModel(eqx.Module):
     def build(
         mesh: Mesh,
         *,
-        samples: int = 642,
+        samples: int | None = None,
         points: int | None = None,
         k: int = 6,
         kappa: float | None = None,
@@ -81,7 +83,12 @@ class SoftModel(eqx.Module):
 
         Args:
             samples: M, number of sample viewpoints (Fibonacci directions) with masks.
-            points: surface sample points for the masks (default max(F, 32768)); at least
+                Default: as many as a budget of `RAY_BUDGET` occlusion rays allows
+                (points x M), between 642 and 2562: 2562 up to ~80k faces, 2100 for lucy
+                (100k), 783 for a 270k-face mesh. Accuracy grows with M (on the TestScene,
+                Spearman rho of H against the exact pass: 0.970 at 642, 0.985 at 1282,
+                0.993 at 2562), precompute time and mask memory (M x F bytes) linearly.
+            points: surface sample points for the masks (default max(F, 8192)); at least
                 one per non-degenerate face, the rest area-weighted.
             k: sample directions interpolated per eye.
             kappa: von Mises-Fisher concentration; default 2 / s^2 with s the mean
@@ -97,17 +104,21 @@ class SoftModel(eqx.Module):
         """
         exact_idx, point_idx = split_faces(mesh, form)
         order = np.concatenate([exact_idx, point_idx])
-        if not isinstance(samples, (int, np.integer)) or samples < k + 1:
+        if samples is not None and (
+            not isinstance(samples, (int, np.integer)) or samples < k + 1
+        ):
             raise ValueError(f"samples must be an integer > k = {k}, got {samples!r}")
         if not isinstance(k, (int, np.integer)) or k < 1:
             raise ValueError(f"k must be a positive integer, got {k!r}")
         if width < 0:
             raise ValueError(f"width must be >= 0, got {width}")
         t0 = time.perf_counter()
+        count = max(mesh.num_faces, DEFAULT_POINTS) if points is None else int(points)
+        if samples is None:
+            samples = int(np.clip(RAY_BUDGET // count, 642, 2562))
         dirs = sample_directions(int(samples))
         if kappa is None:
             kappa = 2.0 / (4.0 * np.pi / samples)
-        count = max(mesh.num_faces, 32768) if points is None else int(points)
         pts, owner = sample_points(mesh, count, seed)
         closed = is_closed(mesh)
         builder = MaskBuilder(mesh, pts, owner, closed)
@@ -154,8 +165,7 @@ class SoftModel(eqx.Module):
     def visibility(self, eye: Float[Array, "3"]) -> Float[Array, " faces"]:
         """Soft visible fraction in [0, 1] of the side of each face that looks at ``eye``
         (mesh face order)."""
-        omega, _ = self._signed(self.local(eye))
-        return self._visibility(eye, omega < 0)[self.inverse]
+        return self._visibility(eye, self._back(self.local(eye)))[self.inverse]
 
     def _visibility(
         self, eye: Float[Array, "3"], back: Bool[Array, " faces"]
@@ -185,10 +195,14 @@ class SoftModel(eqx.Module):
         op, ip = signed_solid_angles(self.point_faces, e, "point")
         return jnp.concatenate([oe, op]), jnp.concatenate([ie, ip])
 
+    def _back(self, e: Float[Array, "3"]) -> Bool[Array, " faces"]:
+        return jnp.concatenate([facing_back(self.exact_faces, e), facing_back(self.point_faces, e)])
+
     def _internal(self, eye: Float[Array, "3"], visibility: Array | None = None) -> Array:
         """Soft solid angles in the internal face order."""
-        omega, inv_scale = self._signed(self.local(eye))
-        vis = self._visibility(eye, omega < 0) if visibility is None else visibility
+        e = self.local(eye)
+        omega, inv_scale = self._signed(e)
+        vis = self._visibility(eye, self._back(e)) if visibility is None else visibility
         return self._magnitude(omega, inv_scale) * vis
 
     def unoccluded(self, eye: Float[Array, "3"]) -> Float[Array, " faces"]:
@@ -210,8 +224,12 @@ class SoftModel(eqx.Module):
         vis = None if visibility is None else jnp.asarray(visibility)[self.order]
         return self._internal(eye, vis)[self.inverse]
 
-    def measures(self, eye: Float[Array, "3"]) -> dict[str, Float[Array, ""]]:
-        """All soft measures at one eye, from three fused sums over faces."""
+    def measures(
+        self, eye: Float[Array, "3"], names: tuple[str, ...] = SOFT_MEASURES
+    ) -> dict[str, Float[Array, ""]]:
+        """Soft measures ``names`` at one eye, from fused sums over faces (the heuristic's
+        extra per-face exponential is only computed when asked for)."""
+        _check_names(names)
         a = self._internal(eye)
         s0 = a.sum()
         s1 = plogq(a, a).sum()
@@ -219,33 +237,42 @@ class SoftModel(eqx.Module):
         ok = s0 > 0
         s0s = jnp.where(ok, s0, 1.0)
         log_s0 = jnp.log(s0s)
-        h = jnp.where(ok, log_s0 - s1 / s0s, 0.0)
-        kl = jnp.where(ok, s1 / s0s - log_s0 - s2 / s0s, 0.0)
+        out = {
+            "entropy": jnp.where(ok, log_s0 - s1 / s0s, 0.0),
+            "kl": jnp.where(ok, s1 / s0s - log_s0 - s2 / s0s, 0.0),
+        }
         a0 = jnp.maximum(FOUR_PI - s0, 0.0)
-        h_bg = jnp.log(FOUR_PI) - (s1 + plogq(a0, a0)) / FOUR_PI
-        # heuristic (Eq. 1) with pixel counts P_i ~ a_i / (pixel solid angle) of an image
-        # that fits the bounding sphere at this distance: Omega_img = 4 asin(1 / |e|^2)
-        e = self.local(eye)
-        omega_img = 4.0 * jnp.arcsin(jnp.minimum(1.0 / jnp.dot(e, e), 1.0))
-        pix = a * (self.resolution**2 / omega_img)
-        seen = (1.0 - jnp.exp(-pix)) * self.valid
-        heur = seen.sum() / self.valid.sum() + s0 / omega_img
-        return {"entropy": h, "entropy_background": h_bg, "kl": kl, "heuristic": heur}
+        out["entropy_background"] = jnp.log(FOUR_PI) - (s1 + plogq(a0, a0)) / FOUR_PI
+        if "heuristic" in names:
+            # Eq. 1 with pixel counts P_i ~ a_i / (mean pixel solid angle) of an image that
+            # fits the bounding sphere at this distance: Omega_img = 4 asin(1 / |e|^2)
+            e = self.local(eye)
+            omega_img = 4.0 * jnp.arcsin(jnp.minimum(1.0 / jnp.dot(e, e), 1.0))
+            pix = a * (self.resolution**2 / omega_img)
+            seen = (1.0 - jnp.exp(-pix)) * self.valid
+            out["heuristic"] = seen.sum() / self.valid.sum() + s0 / omega_img
+        return {k: out[k] for k in names}
 
     def measure(self, eye: Float[Array, "3"], name: str = "kl") -> Float[Array, ""]:
         """One soft measure at ``eye``: "kl", "entropy", "entropy_background" or "heuristic"."""
         if name not in SOFT_MEASURES:
             raise ValueError(f"unknown measure {name!r}: use one of {SOFT_MEASURES}")
-        return self.measures(eye)[name]
+        return self.measures(eye, (name,))[name]
 
     def sweep(
-        self, eyes: Float[Array, "views 3"], batch_size: int = 32
+        self,
+        eyes: Float[Array, "views 3"],
+        batch_size: int = 16,
+        names: tuple[str, ...] = SOFT_MEASURES,
     ) -> dict[str, Float[Array, " views"]]:
-        """All soft measures for many eyes; memory is bounded by ``batch_size`` views."""
+        """Soft measures ``names`` (all by default) for many eyes. Views are processed
+        ``batch_size`` at a time (`jax.lax.map`), so memory is bounded by a few
+        batch_size x faces temporaries whatever the number of views."""
         eyes = jnp.asarray(eyes, self.center.dtype)
         if eyes.ndim != 2 or eyes.shape[1] != 3:
             raise ValueError(f"eyes must have shape (views, 3), got {eyes.shape}")
-        return _sweep(self, eyes, int(batch_size))
+        _check_names(tuple(names))
+        return _sweep(self, eyes, int(batch_size), tuple(names))
 
 
 def sample_directions(m: int) -> Float[np.ndarray, "m 3"]:
@@ -260,9 +287,17 @@ def sample_directions(m: int) -> Float[np.ndarray, "m 3"]:
     return sphere_points(m) @ (rz @ ry @ rx).T
 
 
+def _check_names(names: tuple[str, ...]) -> None:
+    bad = [n for n in names if n not in SOFT_MEASURES]
+    if bad or not names:
+        raise ValueError(f"unknown measure(s) {bad}: use names from {SOFT_MEASURES}")
+
+
 @eqx.filter_jit
-def _sweep(model: SoftModel, eyes: Array, batch_size: int) -> dict[str, Array]:
-    return jax.lax.map(model.measures, eyes, batch_size=batch_size)
+def _sweep(
+    model: SoftModel, eyes: Array, batch_size: int, names: tuple[str, ...]
+) -> dict[str, Array]:
+    return jax.lax.map(lambda e: model.measures(e, names), eyes, batch_size=batch_size)
 
 
 def exact_visibility(
@@ -270,7 +305,7 @@ def exact_visibility(
 ) -> Float[np.ndarray, " faces"]:
     """Visible fraction of the side of every face that looks at ``eye``, by ray casting
     surface sample points (host). Use as `SoftModel.solid_angles(eye, visibility=...)`."""
-    count = max(mesh.num_faces, 32768) if points is None else int(points)
+    count = max(mesh.num_faces, DEFAULT_POINTS) if points is None else int(points)
     pts, owner = sample_points(mesh, count, seed)
     e = (np.asarray(eye, np.float64) - mesh.center) / mesh.radius
     frac, _ = MaskBuilder(mesh, pts, owner, closed=is_closed(mesh)).visible_fraction(e)

@@ -25,7 +25,7 @@ from __future__ import annotations
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float
+from jaxtyping import Array, Bool, Float
 
 from ._mesh import Mesh
 
@@ -141,6 +141,13 @@ def smooth_abs(x: Array, inv_delta: Array) -> Array:
     ax = jnp.abs(x)
     t = ax * inv_delta
     return jnp.where(t < 1.0, ax * t * (2.0 - t), ax)
+
+
+def facing_back(table: FaceTable, e: Float[Array, "3"]) -> Bool[Array, " faces"]:
+    """True where the eye sees the face's back: N.(e - v0) < 0, the sign of the signed
+    solid angle. Only multiply-adds, so XLA recomputes it inside each fusion instead of
+    materialising the (expensive) solid angles for a second consumer."""
+    return e[0] * table.n[0] + e[1] * table.n[1] + e[2] * table.n[2] < table.d
 
 
 def signed_solid_angles(

@@ -27,12 +27,15 @@ _EXPORTS = {
     "vmi": "_measures",
     "Mesh": "_mesh",
     "load_mesh": "_mesh",
+    "SoftModel": "_soft",
     "MAXIMISE": "_sweep",
     "exact_sweep": "_sweep",
     "view_measures": "_sweep",
     "DEFAULT_DISTANCE_FACTOR": "_viewpoints",
     "sphere_points": "_viewpoints",
     "viewpoints": "_viewpoints",
+    "VerifyReport": "_verify",
+    "verify": "_verify",
     "demo_mesh": "_demo",
 }
 
@@ -75,11 +78,13 @@ if TYPE_CHECKING:  # explicit re-exports for type checkers and IDEs
         vmi as vmi,
     )
     from ._mesh import Mesh as Mesh, load_mesh as load_mesh
+    from ._soft import SoftModel as SoftModel
     from ._sweep import (
         MAXIMISE as MAXIMISE,
         exact_sweep as exact_sweep,
         view_measures as view_measures,
     )
+    from ._verify import VerifyReport as VerifyReport, verify as verify
     from ._viewpoints import (
         DEFAULT_DISTANCE_FACTOR as DEFAULT_DISTANCE_FACTOR,
         sphere_points as sphere_points,

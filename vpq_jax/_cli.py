@@ -1,4 +1,4 @@
-"""The ``vpq`` command line: ``vpq measure``, ``vpq sphere``, ``vpq demo``.
+"""The ``vpq`` command line: ``vpq measure``, ``vpq sphere``, ``vpq demo``, ``vpq verify``.
 
 Heavy imports (jax, trimesh, matplotlib, the vpq_jax internals) happen inside the command
 functions so that ``vpq --help`` is fast. Bad input ends in one line ``vpq: error: ...`` on
@@ -118,6 +118,34 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     _sphere_options(p, views=162, resolution=256, out="vpq-demo")
     p.set_defaults(func=_cmd_demo, kind="fibonacci", measure="kl", distance_factor=3.0)
+
+    p = sub.add_parser(
+        "verify",
+        help="soft model vs exact pass over a viewpoint sphere: table, picture, JSON",
+        description="Compare the soft (differentiable) model with the exact pass: per-view "
+        "relative errors, Spearman rank correlation and the regret of the soft best view.",
+    )
+    p.add_argument("mesh", metavar="MESH", help="mesh file, or demo:mug / demo:blocks")
+    p.add_argument("--views", type=int, default=642, help="viewpoints compared (default 642)")
+    p.add_argument(
+        "--resolution",
+        type=int,
+        default=None,
+        help="exact pass image side (default 512, or 1024 above 50k faces)",
+    )
+    p.add_argument(
+        "--samples",
+        type=int,
+        default=None,
+        help="soft model sample views (default: SoftModel.build's)",
+    )
+    p.add_argument("--kind", choices=("fibonacci", "icosphere"), default="fibonacci")
+    p.add_argument("--measure", choices=MEASURES, default="kl", help="pictured (default kl)")
+    p.add_argument("--distance-factor", type=float, default=3.0, help="eye distance / radius")
+    p.add_argument("--out", default="vpq-verify", metavar="DIR", help="default vpq-verify")
+    p.add_argument("--json", action="store_true", help="print the JSON record to stdout")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_verify)
     return parser
 
 
@@ -267,6 +295,81 @@ def _sphere_job(mesh: Any, args: argparse.Namespace) -> int:
     for f in ("sphere.png", "best.png", "worst.png", "sphere.json"):
         print(f"wrote {os.path.join(args.out, f)}")
     return 0
+
+
+def _cmd_verify(args: argparse.Namespace) -> int:
+    """Soft vs exact; print the table, write verify.png and verify.json into ``args.out``."""
+    _check_out(args.out)
+    for opt in ("views", "resolution", "samples"):
+        value = getattr(args, opt)
+        if value is not None and value < 1:
+            raise ValueError(f"--{opt} must be a positive integer, got {value}")
+    mesh = load(args.mesh)
+    import vpq_jax
+    from vpq_jax._plot import plot_verify
+
+    options = {} if args.samples is None else {"samples": args.samples}
+    if not args.quiet:
+        samples = "default" if args.samples is None else args.samples
+        print(
+            f"{mesh.name}: building and sweeping the soft model ({samples} sample views)",
+            file=sys.stderr,
+        )
+    bar = _LazyProgress(f"{mesh.name}: exact views", enabled=not args.quiet)
+    try:
+        report = vpq_jax.verify(
+            mesh,
+            views=args.views,
+            kind=args.kind,
+            resolution=args.resolution,
+            distance_factor=args.distance_factor,
+            progress=bar,
+            **options,
+        )
+    finally:
+        bar.close()
+    record = report.to_json()
+    with _staged(args.out) as tmp:
+        plot_verify(report, os.path.join(tmp, "verify.png"), measure=args.measure)
+        with open(os.path.join(tmp, "verify.json"), "w") as fh:
+            fh.write(_json_lines(record))
+    if args.json:
+        print(json.dumps(record))
+        return 0
+    t = report.timings
+    print(
+        f"{report.mesh}: {report.faces} faces, {report.views} views ({report.kind}), exact "
+        f"{report.resolution}x{report.resolution}, soft model {report.samples} samples"
+    )
+    print(report.table())
+    print(
+        f"soft: build {t['build_s']:.2f} s, first sweep {t['soft_first_call_s']:.2f} s (jit), "
+        f"sweep {t['soft_sweep_s']:.3f} s ({t['soft_ms_per_view']:.3g} ms/view); exact: "
+        f"{t['exact_sweep_s']:.2f} s ({t['exact_ms_per_view']:.3g} ms/view); "
+        f"speedup per view {t['speedup_per_view']:.0f}x"
+    )
+    for f in ("verify.png", "verify.json"):
+        print(f"wrote {os.path.join(args.out, f)}")
+    return 0
+
+
+class _LazyProgress:
+    """A `Progress` bar that starts its clock at the first call (``progress(0, total)``), so
+    that the time spent before the exact sweep does not skew its ETA."""
+
+    def __init__(self, label: str, enabled: bool):
+        self.label, self.enabled, self.bar = label, enabled, None
+
+    def __call__(self, done: int, total: int) -> None:
+        if self.bar is None:
+            from vpq_jax._progress import Progress
+
+            self.bar = Progress(total, self.label, enabled=self.enabled)
+        self.bar(done, total)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
 
 
 def _json_lines(record: dict[str, Any]) -> str:

@@ -81,39 +81,22 @@ def plot_sphere(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    d = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
-    v = np.asarray(values, dtype=np.float64).reshape(-1)
-    if len(d) != len(v):
-        raise ValueError(f"directions has {len(d)} rows but values has {len(v)}")
-    ok = np.isfinite(v) & np.all(np.isfinite(d), axis=1) & (np.linalg.norm(d, axis=1) > 0)
-    if not ok.any():
-        raise ValueError("no finite values to plot")
-    d, v = d[ok], v[ok]
-    d = d / np.linalg.norm(d, axis=1, keepdims=True)
+    d, v = _prepare(directions, values)
     best = int(np.argmax(v) if maximise else np.argmin(v))
     worst = int(np.argmin(v) if maximise else np.argmax(v))
-    cmap = plt.get_cmap("viridis" if maximise else "viridis_r").copy()
-    cmap.set_bad(alpha=0.0)
-    vmin, vmax = float(v.min()), float(v.max())
-    if vmax <= vmin:
-        vmin, vmax = vmin - 0.5, vmax + 0.5
+    cmap = _measure_cmap(plt, maximise)
+    vmin, vmax = _limits(v)
 
     fig, axes = plt.subplots(1, 2, figsize=(10.0, 4.6), dpi=110)
-    for ax, sign, name in zip(axes, (1.0, -1.0), ("front (+z)", "back (-z)"), strict=True):
-        q, inside = hemisphere_directions(_DISK_PIXELS, sign)
-        img = np.full(inside.shape, np.nan)
-        img[inside] = interpolate(d, v, q[inside])
-        im = ax.imshow(img, cmap=cmap, vmin=vmin, vmax=vmax, extent=(-1, 1, -1, 1))
-        _decorate(ax, sign, name)
-        for key, (vec, style) in {
-            "best": (d[best], dict(marker="*", s=320, c="red", edgecolors="white")),
-            "worst": (d[worst], dict(marker="X", s=150, c="white", edgecolors="black")),
-        }.items():
-            _mark(ax, sign, vec, label=key, **style)
-        for i, (name_i, vec) in enumerate((marks or {}).items()):
-            marker = _EXTRA_MARKERS[i % len(_EXTRA_MARKERS)]
-            style = dict(marker=marker, s=90, c=f"C{i + 1}", edgecolors="black")
-            _mark(ax, sign, np.asarray(vec, dtype=np.float64), label=name_i, **style)
+    marks_all = [
+        (d[best], dict(marker="*", s=320, c="red", edgecolors="white"), "best"),
+        (d[worst], dict(marker="X", s=150, c="white", edgecolors="black"), "worst"),
+    ]
+    for i, (name_i, vec) in enumerate((marks or {}).items()):
+        marker = _EXTRA_MARKERS[i % len(_EXTRA_MARKERS)]
+        style = dict(marker=marker, s=90, c=f"C{i + 1}", edgecolors="black")
+        marks_all.append((np.asarray(vec, dtype=np.float64), style, name_i))
+    im = _draw_hemispheres(axes, d, v, cmap=cmap, vmin=vmin, vmax=vmax, marks=marks_all)
 
     bar = fig.colorbar(im, ax=axes, shrink=0.8, pad=0.03)
     bar.set_label(f"{label} ({'higher' if maximise else 'lower'} is better)")
@@ -142,6 +125,148 @@ def plot_sphere(
     plt.close(fig)
 
 
+# Units of the measures, for colour-bar labels (natural logarithms throughout).
+UNITS = {
+    "entropy": "nats",
+    "entropy_background": "nats",
+    "kl": "nats",
+    "heuristic": "unitless",
+    "vmi": "nats",
+}
+
+
+def plot_verify(report, path: str | os.PathLike[str], *, measure: str = "kl") -> None:
+    """Save the soft-versus-exact picture of a `VerifyReport`: three rows of the two
+    hemispheres of `plot_sphere`, the exact pass and the soft model on one colour scale,
+    then their difference (soft - exact) on a diverging scale centred at 0. The exact best
+    view is starred and the soft model's best view circled on every row."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
+
+    from ._sweep import MAXIMISE
+
+    if measure not in report.soft or measure not in report.exact:
+        raise ValueError(f"unknown measure {measure!r}: use one of {sorted(report.soft)}")
+    maximise = MAXIMISE[measure]
+    soft = np.asarray(report.soft[measure], dtype=np.float64)
+    exact = np.asarray(report.exact[measure], dtype=np.float64)
+    dirs = np.asarray(report.directions, dtype=np.float64)
+    keep = np.isfinite(soft) & np.isfinite(exact) & np.all(np.isfinite(dirs), axis=1)
+    d, exact = _prepare(dirs[keep], exact[keep])  # keeps every row: directions are unit
+    soft = soft[keep]
+    err = soft - exact
+    pick = np.argmax if maximise else np.argmin
+    best_exact, best_soft = int(pick(exact)), int(pick(soft))
+    marks = [
+        (d[best_exact], dict(marker="*", s=320, c="red", edgecolors="white"), "exact best"),
+        (
+            d[best_soft],
+            dict(marker="o", s=110, facecolors="none", edgecolors="magenta", linewidths=2.2),
+            "soft best",
+        ),
+    ]
+    unit = UNITS.get(measure, "")
+    better = "higher" if maximise else "lower"
+    cmap = _measure_cmap(plt, maximise)
+    vmin, vmax = _limits(np.concatenate([exact, soft]))
+    span = float(np.abs(err).max())
+    span = span if span > 0 else 1e-12
+    diverging = plt.get_cmap("RdBu_r").with_extremes(bad=(0, 0, 0, 0))
+
+    fig, axes = plt.subplots(3, 2, figsize=(9.0, 13.0), dpi=110, layout="constrained")
+    rows = (
+        (f"exact ({report.resolution}² item buffer)", exact, cmap, vmin, vmax),
+        (f"soft model ({report.samples} sample views)", soft, cmap, vmin, vmax),
+        (f"error: soft − exact (mean {err.mean():+.3g})", err, diverging, -span, span),
+    )
+    images = []
+    for row, (name, values, cm, lo, hi) in zip(axes, rows, strict=True):
+        images.append(
+            _draw_hemispheres(
+                row, d, values, cmap=cm, vmin=lo, vmax=hi, marks=marks, prefix=f"{name}\n"
+            )
+        )
+    bar = fig.colorbar(images[0], ax=axes[:2, :].ravel().tolist(), shrink=0.8)
+    bar.set_label(f"{measure} ({unit}; {better} is better)")
+    if not maximise:
+        bar.ax.invert_yaxis()  # better at the top, as in plot_sphere
+    ebar = fig.colorbar(images[2], ax=axes[2, :].ravel().tolist(), shrink=0.8)
+    ebar.set_label(f"soft − exact {measure} ({unit}; red: soft too high)")
+
+    st = report.stats.get(measure, {})
+    handles = [
+        Line2D([], [], ls="none", marker="*", ms=16, mfc="red", mec="black"),
+        Line2D([], [], ls="none", marker="o", ms=10, mfc="none", mec="magenta", mew=2.2),
+    ]
+    names = [
+        f"exact best {measure} = {exact[best_exact]:.4g}",
+        f"soft best view (exact {measure} = {exact[best_soft]:.4g})",
+    ]
+    fig.legend(handles, names, loc="outside lower center", ncol=2, frameon=False)
+    summary = ", ".join(
+        text
+        for key, text in (
+            ("rho", f"Spearman ρ = {st.get('rho', np.nan):.4f}"),
+            ("median_rel", f"median rel. error {st.get('median_rel', np.nan):.2e}"),
+            ("p95_rel", f"p95 {st.get('p95_rel', np.nan):.2e}"),
+            ("regret_pct", f"regret = {st.get('regret_pct', np.nan):.2f} % of range"),
+        )
+        if key in st
+    )
+    fig.suptitle(
+        f"{report.mesh} ({report.faces} faces): soft vs exact {measure} over "
+        f"{len(exact)} viewpoints\n{summary}",
+        fontsize=13,
+    )
+    fig.savefig(os.fspath(path), bbox_inches="tight")
+    plt.close(fig)
+
+
+def _prepare(directions, values) -> tuple[np.ndarray, np.ndarray]:
+    """Validated float64 (n, 3) unit directions and (n,) values, non-finite samples and
+    zero directions left out."""
+    d = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
+    v = np.asarray(values, dtype=np.float64).reshape(-1)
+    if len(d) != len(v):
+        raise ValueError(f"directions has {len(d)} rows but values has {len(v)}")
+    ok = np.isfinite(v) & np.all(np.isfinite(d), axis=1) & (np.linalg.norm(d, axis=1) > 0)
+    if not ok.any():
+        raise ValueError("no finite values to plot")
+    d, v = d[ok], v[ok]
+    return d / np.linalg.norm(d, axis=1, keepdims=True), v
+
+
+def _measure_cmap(plt, maximise: bool):
+    """viridis running so that better is brighter; NaN (outside the disks) transparent."""
+    return plt.get_cmap("viridis" if maximise else "viridis_r").with_extremes(bad=(0, 0, 0, 0))
+
+
+def _limits(v: np.ndarray) -> tuple[float, float]:
+    vmin, vmax = float(v.min()), float(v.max())
+    if vmax <= vmin:
+        vmin, vmax = vmin - 0.5, vmax + 0.5
+    return vmin, vmax
+
+
+def _draw_hemispheres(axes, d, v, *, cmap, vmin, vmax, marks, prefix: str = ""):
+    """Draw the front (+z) and back (-z) hemispheres of ``v`` on two axes, with ``marks``
+    ((3,) direction, scatter style, label) on the hemisphere each belongs to; return the
+    last image (for a colour bar)."""
+    im = None
+    for ax, sign, name in zip(axes, (1.0, -1.0), ("front (+z)", "back (-z)"), strict=True):
+        q, inside = hemisphere_directions(_DISK_PIXELS, sign)
+        img = np.full(inside.shape, np.nan)
+        img[inside] = interpolate(d, v, q[inside])
+        im = ax.imshow(img, cmap=cmap, vmin=vmin, vmax=vmax, extent=(-1, 1, -1, 1))
+        _decorate(ax, sign, prefix + name)
+        for vec, style, label in marks:
+            _mark(ax, sign, vec, label=label, **style)
+    return im
+
+
 def _decorate(ax, sign: float, name: str) -> None:
     """Rim, faint graticule (elevations 30 and 60 degrees, azimuths every 45) and axes."""
     t = np.linspace(0, 2 * np.pi, 200)
@@ -167,4 +292,4 @@ def _mark(ax, sign: float, vec: np.ndarray, *, label: str, **style) -> None:
         return
     x, y, z = vec / n
     if (z >= 0) == (sign > 0):
-        ax.scatter([sign * x], [y], zorder=5, linewidths=1.0, label=label, **style)
+        ax.scatter([sign * x], [y], zorder=5, label=label, **{"linewidths": 1.0, **style})

@@ -108,3 +108,88 @@ def test_sweep_matches_single_views(scene_mesh):
     sweep = model.sweep(eyes, batch_size=16)
     one = [float(model.measure(e, "kl")) for e in eyes[:5]]
     assert np.allclose(np.asarray(sweep["kl"])[:5], one, rtol=1e-5)
+
+
+def _meshes_for_gradients():
+    # convex closed, non-convex open with occlusion, non-convex closed (self-occlusion)
+    torus = trimesh.creation.torus(1.0, 0.35, major_sections=24, minor_sections=12)
+    box = trimesh.creation.box((1.0, 1.0, 1.0))
+    plate = trimesh.creation.box((3.0, 0.1, 3.0))
+    plate.apply_translation([0.0, -0.6, 0.0])
+    return {
+        "icosphere": trimesh.creation.icosphere(2),
+        "box_plate": trimesh.util.concatenate([box, plate]),
+        "torus": torus,
+    }
+
+
+@pytest.mark.parametrize("name", ["icosphere", "box_plate", "torus"])
+def test_gradients_match_float64_finite_differences(name):
+    # reference: central differences of the same soft function in float64 (optimistix
+    # tests/helpers.py style); the soft function is C^1 away from measure-zero kinks (a
+    # change in the k nearest sample views), which 50 random eyes do not hit.
+    mesh = vq.load_mesh(_meshes_for_gradients()[name])
+    model = SoftModel.build(mesh, samples=162, points=4000, dtype=jnp.float64)
+    rng = np.random.default_rng(7)
+    dirs = rng.normal(size=(50, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    eyes = jnp.asarray(mesh.center + (2.0 + 2.0 * rng.random((50, 1))) * mesh.radius * dirs)
+    for measure in ("kl", "entropy"):
+        f = jax.jit(lambda e, m=measure: model.measure(e, m))
+        grads = np.asarray(jax.jit(jax.vmap(jax.grad(f)))(eyes))
+        h = 1e-6 * mesh.radius
+        steps = np.eye(3) * h
+        fd = np.stack(
+            [
+                (np.asarray(jax.vmap(f)(eyes + s)) - np.asarray(jax.vmap(f)(eyes - s))) / (2 * h)
+                for s in steps
+            ],
+            axis=1,
+        )
+        err = np.linalg.norm(grads - fd, axis=1) / np.linalg.norm(fd, axis=1)
+        assert np.all(err < 1e-3), (measure, np.sort(err)[-3:])
+
+
+def test_no_nan_or_inf_over_10000_views():
+    # random eyes at random distances, plus eyes in the planes of the boxes' faces
+    mesh = vq.load_mesh(_meshes_for_gradients()["box_plate"])
+    model = SoftModel.build(mesh, samples=162, points=4000)
+    rng = np.random.default_rng(11)
+    dirs = rng.normal(size=(10000, 3))
+    dirs[:300:3, 0] = 0.0  # x = 0: faces with normal x edge-on
+    dirs[1:300:3, 1] = 0.0
+    dirs[2:300:3, 2] = 0.0
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    dist = (1.05 + 5.0 * rng.random((10000, 1))) * mesh.radius
+    eyes = jnp.asarray(mesh.center + dist * dirs, jnp.float32)
+
+    @jax.jit
+    def values_and_grads(es):
+        def one(e):
+            def obj(x):
+                m = model.measures(x)
+                return m["kl"] - m["entropy"] - m["entropy_background"] + m["heuristic"]
+
+            return jax.value_and_grad(obj)(e)
+
+        return jax.lax.map(one, es, batch_size=250)
+
+    v, g = values_and_grads(eyes)
+    assert np.all(np.isfinite(np.asarray(v)))
+    assert np.all(np.isfinite(np.asarray(g)))
+
+
+def test_invariant_to_translation_and_scale(scene_mesh):
+    # the model works in the bounding sphere's frame: moving and scaling mesh and eyes
+    # together changes nothing but float32 rounding
+    t = np.diag([250.0, 250.0, 250.0, 1.0])
+    t[:3, 3] = [1e4, -3e3, 42.0]
+    moved = scene_mesh.transformed(t)
+    a = SoftModel.build(scene_mesh, samples=162, points=4000)
+    b = SoftModel.build(moved, samples=162, points=4000)
+    eyes = vq.viewpoints(scene_mesh, vq.sphere_points(32))
+    eyes_moved = eyes @ t[:3, :3].T + t[:3, 3]
+    sa = a.sweep(jnp.asarray(eyes, jnp.float32))
+    sb = b.sweep(jnp.asarray(eyes_moved, jnp.float32))
+    for k in sa:
+        assert np.allclose(np.asarray(sa[k]), np.asarray(sb[k]), rtol=1e-4, atol=1e-5), k

@@ -44,12 +44,14 @@ def numpy_soft(model: SoftModel, mesh: vq.Mesh, eye: np.ndarray) -> np.ndarray:
     order = np.argsort(-sims)[: model.k + 1]
     kern = np.exp(model.kappa * (sims[order] - 1))
     w = kern[:-1] - kern[-1]
-    rows = np.asarray(model.masks)[order[:-1]][:, np.asarray(model.inverse)].astype(np.int64)
-    same = (rows >= 128) == (omega < 0)[None]
-    m = np.where(same, (rows & 127) / 127.0, 0.0)
-    eps = 1e-3 * w.sum()
-    fallback = np.where(omega < 0, 0.0 if model.closed else 1.0, 1.0)
-    vis = ((w[:, None] * m).sum(0) + eps * fallback) / ((w[:, None] * same).sum(0) + eps)
+    w = w / w.sum()
+    inv = np.asarray(model.inverse)
+    front = (w[:, None] * np.asarray(model.front_masks)[order[:-1]][:, inv]).sum(0) / 255.0
+    if model.closed:
+        vis = np.where(omega < 0, 0.0, front)
+    else:
+        rear = (w[:, None] * np.asarray(model.back_masks)[order[:-1]][:, inv]).sum(0) / 255.0
+        vis = np.where(omega < 0, rear, front)
     return mag * vis
 
 

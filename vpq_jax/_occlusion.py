@@ -2,17 +2,23 @@
 
 Points are sampled on the surface (area-weighted, at least one per non-degenerate face,
 deterministic seed). From every sample eye, each point casts an Embree occlusion ray
-towards the eye; a face's entry is the fraction of its points that see the eye, which is
-the visibility of the face's side that looks at that eye. Entries are uint8:
-``BACK_BIT * back + round(LEVELS * fraction)`` where ``back`` says that the sample eye sees
-the face's back (its normal points away). The interpolation (`SoftModel.visibility`) only
-uses the entries of sample eyes that see the same side as the query eye: a silhouette
-face's front-side visibility is not mixed with its back-side visibility.
+towards the eye; a face's entry is the fraction of its points that see the eye: the
+visibility of the face's side that looks at that eye.
+
+The soft model interpolates a face's visibility over the k sample views nearest to the
+query eye, and must use the visibility of the side the query eye sees. So the entries are
+split into one mask per side (`side_masks`): in the front mask, entries of sample views
+that see the face's back carry no measurement; they are filled, before the model is built,
+by a few rounds of averaging over neighbouring sample views that do measure the front
+(dilation on the sample sphere's k-nearest-neighbour graph), and likewise for the back
+mask. A silhouette face's front visibility is then interpolated from front measurements
+only (storing 0 or 1 there instead would bias it), and the query needs no per-face
+normalisation: one multiply-add per face and sample.
 
 For a closed, consistently outward-wound mesh the back side of every face is inside the
-object and never visible: those entries are set to 0 without casting rays (``closed``).
+object and never visible: no back rays are cast and there is no back mask (``closed``).
 
-Storage: 1 byte per face per sample view (`masks` is (views, faces) uint8).
+Storage: uint8 ``round(255 * fraction)``, 1 byte per face per sample view per side.
 """
 
 from __future__ import annotations
@@ -21,12 +27,11 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import trimesh
-from jaxtyping import Float, Int, UInt8
+from jaxtyping import Bool, Float, Int, UInt8
 
 from ._mesh import Mesh
 
-BACK_BIT = 128
-LEVELS = 127
+LEVELS = 255
 _OFFSET = 1e-4  # ray start offset towards the eye, in bounding-sphere radii
 
 
@@ -97,14 +102,57 @@ class MaskBuilder:
 
     def masks(
         self, eyes: Float[np.ndarray, "views 3"], threads: int = 2
-    ) -> UInt8[np.ndarray, "views faces"]:
-        """Encoded masks for many eyes (normalised frame), uint8 (views, faces)."""
-        out = np.empty((len(eyes), self.mesh.num_faces), dtype=np.uint8)
+    ) -> tuple[UInt8[np.ndarray, "views faces"], Bool[np.ndarray, "views faces"]]:
+        """Visible fractions (uint8 levels) and back-side flags for many eyes (normalised
+        frame), each (views, faces)."""
+        vis = np.empty((len(eyes), self.mesh.num_faces), dtype=np.uint8)
+        back = np.empty((len(eyes), self.mesh.num_faces), dtype=bool)
 
         def one(j: int) -> None:
-            frac, back = self.visible_fraction(eyes[j])
-            out[j] = BACK_BIT * back + np.rint(frac * LEVELS).astype(np.uint8)
+            frac, back[j] = self.visible_fraction(eyes[j])
+            vis[j] = np.rint(frac * LEVELS).astype(np.uint8)
 
         with ThreadPoolExecutor(max(1, threads)) as pool:
             list(pool.map(one, range(len(eyes))))
-        return out
+        return vis, back
+
+
+def side_masks(
+    vis: UInt8[np.ndarray, "views faces"],
+    back: Bool[np.ndarray, "views faces"],
+    dirs: Float[np.ndarray, "views 3"],
+    closed: bool,
+    rounds: int = 3,
+    neighbours: int = 6,
+    chunk: int = 4096,
+) -> tuple[UInt8[np.ndarray, "views faces"], UInt8[np.ndarray, "views faces"] | None]:
+    """Front and back masks with the unmeasured entries filled (see the module docstring).
+
+    ``rounds`` of dilation reach ``rounds`` sample spacings past a face's silhouette
+    circle, more than the interpolation's k-neighbourhood; entries still unfilled are 0
+    (only eyes that see the other side, from which the face's solid angle is 0, reach them).
+    The back mask is None for closed meshes.
+    """
+    from scipy.spatial import cKDTree
+
+    _, nbr = cKDTree(dirs).query(dirs, k=neighbours + 1)
+    nbr = nbr[:, 1:]  # (views, neighbours), without the view itself
+    sides = [~back] if closed else [~back, back]
+    out = []
+    for measured in sides:
+        filled = np.empty_like(vis)
+        for lo in range(0, vis.shape[1], chunk):
+            sl = slice(lo, lo + chunk)
+            val = vis[:, sl].astype(np.float32)
+            known = measured[:, sl].copy()
+            val[~known] = 0.0
+            for _ in range(rounds):
+                kn = known[nbr]  # (views, neighbours, faces)
+                cnt = kn.sum(axis=1)
+                mean = (val[nbr] * kn).sum(axis=1) / np.maximum(cnt, 1)
+                new = ~known & (cnt > 0)
+                val[new] = mean[new]
+                known |= new
+            filled[:, sl] = np.rint(val).astype(np.uint8)
+        out.append(filled)
+    return out[0], (None if closed else out[1])

@@ -1,16 +1,16 @@
 """The differentiable soft visibility model: per-face visible solid angles as a JAX function
 of the eye.
 
-a_i(V) = Omega_i(V) * vis_i(V): Omega_i is the unoccluded front-face solid angle
-(`_solid_angle`), vis_i the face's visible fraction interpolated from occlusion masks
-precomputed at M sample viewpoints (`_occlusion`). The interpolation uses the k sample
-directions nearest to the eye's direction u with weights
+a_i(V) = Omega_i(V) * vis_i(V): Omega_i is the unoccluded solid angle of the face's side
+that looks at V (`_solid_angle`), vis_i that side's visible fraction interpolated from
+occlusion masks precomputed at M sample viewpoints (`_occlusion`). The interpolation uses
+the k sample directions nearest to the eye's direction u with weights
 
     w_j = exp(kappa (u.d_j - 1)) - exp(kappa (u.d_(k+1) - 1))   (j = 1..k),
 
-which fall to 0 as a sample leaves the k-neighbourhood (continuous in u), and for each
-face only the samples from which it is front-facing:
-vis_i = (sum_j w_j m_ij + eps) / (sum_j w_j [front_ij] + eps).
+which fall to 0 as a sample leaves the k-neighbourhood (continuous in u), and
+vis_i = sum_j w_j m_ij / sum_j w_j, from the mask of the side of face i that the eye
+sees (`_occlusion.side_masks` fills the entries a side could not be measured from).
 
 Build once on the host (`SoftModel.build`), then query with cheap jitted calls. The model
 is an `equinox.Module`: pass it as an argument to jitted functions (as `sweep` does) rather
@@ -29,7 +29,7 @@ from jaxtyping import Array, Bool, Float, Int, UInt8
 
 from ._measures import plogq
 from ._mesh import Mesh
-from ._occlusion import BACK_BIT, LEVELS, MaskBuilder, is_closed, sample_points
+from ._occlusion import LEVELS, MaskBuilder, is_closed, sample_points, side_masks
 from ._solid_angle import FaceTable, facing_back, signed_solid_angles, smooth_abs, split_faces
 from ._viewpoints import DEFAULT_DISTANCE_FACTOR, sphere_points
 
@@ -51,7 +51,8 @@ class SoftModel(eqx.Module):
     inverse: Int[Array, " faces"]
     log_q: Float[Array, " faces"]  # log(A_i / A_T), 0 for degenerate faces
     valid: Float[Array, " faces"]  # 1 for non-degenerate faces
-    masks: UInt8[Array, "samples faces"]
+    front_masks: UInt8[Array, "samples faces"]  # visibility of the front sides
+    back_masks: UInt8[Array, "samples faces"]  # of the back sides; (samples, 0) if closed
     sample_dirs: Float[Array, "samples 3"]
     center: Float[Array, "3"]
     radius: Float[Array, ""]
@@ -122,7 +123,11 @@ class SoftModel(eqx.Module):
         pts, owner = sample_points(mesh, count, seed)
         closed = is_closed(mesh)
         builder = MaskBuilder(mesh, pts, owner, closed)
-        masks = builder.masks(distance_factor * dirs, threads=threads)
+        vis, back = builder.masks(distance_factor * dirs, threads=threads)
+        front_m, back_m = side_masks(vis[:, order], back[:, order], dirs, closed)
+        del vis, back
+        if back_m is None:
+            back_m = np.zeros((len(dirs), 0), dtype=np.uint8)
         q = mesh.face_areas / mesh.face_areas.sum()
         log_q = np.log(np.where(q > 0, q, 1.0))
         return SoftModel(
@@ -132,7 +137,8 @@ class SoftModel(eqx.Module):
             inverse=jnp.asarray(np.argsort(order), jnp.int32),
             log_q=jnp.asarray(log_q[order], dtype),
             valid=jnp.asarray(~mesh.degenerate[order], dtype),
-            masks=jnp.asarray(masks[:, order]),
+            front_masks=jnp.asarray(front_m),
+            back_masks=jnp.asarray(back_m),
             sample_dirs=jnp.asarray(dirs, dtype),
             center=jnp.asarray(mesh.center, dtype),
             radius=jnp.asarray(mesh.radius, dtype),
@@ -170,25 +176,20 @@ class SoftModel(eqx.Module):
     def _visibility(
         self, eye: Float[Array, "3"], back: Bool[Array, " faces"]
     ) -> Float[Array, " faces"]:
-        """Internal order. The visible fraction of the side of each face that looks at
-        ``eye`` (``back``: that side is the back), from the k nearest sample views that see
-        the same side. Without such samples: 1 for a front side, and for a back side 0 if
-        the mesh is closed, else 1."""
+        """Internal order. Visible fraction of the side of each face that looks at ``eye``
+        (``back``: that side is the back; always 0 for closed meshes), interpolated over
+        the k nearest sample views from that side's mask."""
         e = self.local(eye)
         u = e / jnp.linalg.norm(e)
         sims, idx = jax.lax.top_k(self.sample_dirs @ u, self.k + 1)
         kern = jnp.exp(self.kappa * (sims - 1.0))
         w = kern[: self.k] - kern[self.k]
-        eps = 1e-3 * (w.sum() + 1e-30)
-        num = jnp.zeros(back.shape, w.dtype)
-        den = jnp.zeros(back.shape, w.dtype)
-        for j in range(self.k):  # unrolled: one elementwise fusion, no (k, F) temporary
-            row = self.masks[idx[j]]
-            same = (row >= BACK_BIT) == back
-            num = num + jnp.where(same, w[j] * (1.0 / LEVELS), 0.0) * (row & LEVELS).astype(w.dtype)
-            den = den + jnp.where(same, w[j], 0.0)
-        fallback = jnp.where(back, 0.0 if self.closed else 1.0, 1.0)
-        return (num + eps * fallback) / (den + eps)
+        w = w / (LEVELS * jnp.maximum(w.sum(), 1e-30))
+        front = sum(w[j] * self.front_masks[idx[j]].astype(w.dtype) for j in range(self.k))
+        if self.closed:
+            return jnp.where(back, 0.0, front)
+        rear = sum(w[j] * self.back_masks[idx[j]].astype(w.dtype) for j in range(self.k))
+        return jnp.where(back, rear, front)
 
     def _signed(self, e: Float[Array, "3"]) -> tuple[Array, Array]:
         oe, ie = signed_solid_angles(self.exact_faces, e, "exact")

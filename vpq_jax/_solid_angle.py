@@ -23,6 +23,7 @@ cos(theta)), so gradients exist at silhouettes; width 0 is the plain |Omega|.
 from __future__ import annotations
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float
@@ -157,13 +158,13 @@ def signed_solid_angles(
     the face's normal points at the eye, and the inverse of each face's face-on solid angle,
     2 d^2 / |N| (0 for degenerate faces): the unit of the silhouette clamp's width."""
     ee = jnp.dot(e, e)
-    v = table.v
-    ev0 = e[0] * v[0] + e[1] * v[1] + e[2] * v[2]
-    ev1 = e[0] * v[3] + e[1] * v[4] + e[2] * v[5]
-    ev2 = e[0] * v[6] + e[1] * v[7] + e[2] * v[8]
     num = e[0] * table.n[0] + e[1] * table.n[1] + e[2] * table.n[2] - table.d  # N.(e - v0)
-    dist2 = table.csq - (2.0 / 3.0) * (ev0 + ev1 + ev2) + ee  # |e - c|^2
     if form == "exact":
+        v = table.v
+        ev0 = e[0] * v[0] + e[1] * v[1] + e[2] * v[2]
+        ev1 = e[0] * v[3] + e[1] * v[4] + e[2] * v[5]
+        ev2 = e[0] * v[6] + e[1] * v[7] + e[2] * v[8]
+        dist2 = table.csq - (2.0 / 3.0) * (ev0 + ev1 + ev2) + ee  # |e - c|^2
         la = jnp.sqrt(table.sq[0] - 2.0 * ev0 + ee)
         lb = jnp.sqrt(table.sq[1] - 2.0 * ev1 + ee)
         lc = jnp.sqrt(table.sq[2] - 2.0 * ev2 + ee)
@@ -173,7 +174,10 @@ def signed_solid_angles(
         den = la * lb * lc + ab * lc + ac * lb + bc * la
         omega = 2.0 * atan2(num, den)
     elif form == "point":
-        omega = num / (2.0 * dist2 * jnp.sqrt(dist2))
+        ec = e[0] * table.c[0] + e[1] * table.c[1] + e[2] * table.c[2]
+        dist2 = table.csq - 2.0 * ec + ee  # |e - c|^2
+        r = jax.lax.rsqrt(dist2)
+        omega = 0.5 * num * (r * r * r)  # A cos / d^2 = N.(e - c) / (2 d^3)
     else:
         raise ValueError(f"unknown solid angle form {form!r}: use 'exact' or 'point'")
     return omega, dist2 * table.inv_nn

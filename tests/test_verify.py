@@ -88,9 +88,9 @@ def test_convex_mesh_soft_agrees_with_exact(ellipsoid, ellipsoid_run):
     assert report.stats["entropy"]["regret_pct"] < 5 and report.stats["kl"]["regret_pct"] < 5
     # without back-face culling (open mesh, every face visible from every sample) the
     # same thresholds fail: measured rho 0.85, median relative errors 0.20 / 0.82
-    full = jnp.full_like(model.masks, 127)
+    full = jnp.full_like(model.front_masks, 255)
     assert not _passes(
-        _broken_stats(model, ellipsoid, report, closed=False, masks=full),
+        _broken_stats(model, ellipsoid, report, closed=False, front_masks=full, back_masks=full),
         rho=0.98,
         entropy_rel=3e-3,
         kl_rel=1e-2,
@@ -102,10 +102,9 @@ def test_occluding_scene_soft_agrees_with_exact(scene, scene_run):
     assert _passes(report.stats, rho=0.95, entropy_rel=2e-2, kl_rel=3e-2), report.table()
     # masks that see every front face fully (no occlusion): measured rho 0.80 / 0.71,
     # median relative errors 0.066 / 0.078
-    full = jnp.full_like(model.masks, 127)
-    assert not _passes(
-        _broken_stats(model, scene, report, masks=full), rho=0.95, entropy_rel=2e-2, kl_rel=3e-2
-    )
+    full = jnp.full_like(model.front_masks, 255)
+    broken = _broken_stats(model, scene, report, front_masks=full, back_masks=full)
+    assert not _passes(broken, rho=0.95, entropy_rel=2e-2, kl_rel=3e-2)
 
 
 def test_report_contents(ellipsoid, ellipsoid_run):

@@ -9,11 +9,11 @@ The soft model interpolates a face's visibility over the k sample views nearest 
 query eye, and must use the visibility of the side the query eye sees. So the entries are
 split into one mask per side (`side_masks`): in the front mask, entries of sample views
 that see the face's back carry no measurement; they are filled, before the model is built,
-by a few rounds of averaging over neighbouring sample views that do measure the front
-(dilation on the sample sphere's k-nearest-neighbour graph), and likewise for the back
-mask. A silhouette face's front visibility is then interpolated from front measurements
-only (storing 0 or 1 there instead would bias it), and the query needs no per-face
-normalisation: one multiply-add per face and sample.
+with the face's front visibility measured at grazing (from the sample views just on the
+front side of its silhouette), and likewise for the back mask. A silhouette face's front
+visibility is then interpolated from front measurements only (storing 0 or 1 there
+instead would bias it), and the query needs no per-face normalisation: one multiply-add
+per face and sample.
 
 For a closed, consistently outward-wound mesh the back side of every face is inside the
 object and never visible: no back rays are cast and there is no back mask (``closed``).
@@ -27,7 +27,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import trimesh
-from jaxtyping import Bool, Float, Int, UInt8
+from jaxtyping import Float, Int, UInt8
 
 from ._mesh import Mesh
 
@@ -82,8 +82,9 @@ class MaskBuilder:
         self, e: Float[np.ndarray, "3"]
     ) -> tuple[Float[np.ndarray, " faces"], np.ndarray]:
         """Visible fraction of the side of each face that looks at ``e`` (normalised
-        frame), and whether that side is the back; 0 for faces without points."""
-        back = np.einsum("ij,ij->i", self.normals, e - self.centroids) <= 0
+        frame; 0 for faces without points), and n . (e - c): > 0 where that is the front."""
+        facing = np.einsum("ij,ij->i", self.normals, e - self.centroids)
+        back = facing <= 0
         cast = (self.counts > 0) & ~(back & self.closed)
         sel = cast[self.owner]
         p = self.points[sel]
@@ -98,61 +99,60 @@ class MaskBuilder:
         )
         seen = np.bincount(self.owner[sel][np.asarray(hit) < 0], minlength=self.mesh.num_faces)
         frac = np.where(cast, seen / np.maximum(self.counts, 1), 0.0)
-        return frac, back
+        return frac, facing
 
     def masks(
         self, eyes: Float[np.ndarray, "views 3"], threads: int = 2
-    ) -> tuple[UInt8[np.ndarray, "views faces"], Bool[np.ndarray, "views faces"]]:
-        """Visible fractions (uint8 levels) and back-side flags for many eyes (normalised
-        frame), each (views, faces)."""
+    ) -> tuple[UInt8[np.ndarray, "views faces"], Float[np.ndarray, "views faces"]]:
+        """Visible fractions (uint8 levels) and facing values n . (E - c) (float32) for
+        many eyes (normalised frame), each (views, faces)."""
         vis = np.empty((len(eyes), self.mesh.num_faces), dtype=np.uint8)
-        back = np.empty((len(eyes), self.mesh.num_faces), dtype=bool)
+        facing = np.empty((len(eyes), self.mesh.num_faces), dtype=np.float32)
 
         def one(j: int) -> None:
-            frac, back[j] = self.visible_fraction(eyes[j])
+            frac, facing[j] = self.visible_fraction(eyes[j])
             vis[j] = np.rint(frac * LEVELS).astype(np.uint8)
 
         with ThreadPoolExecutor(max(1, threads)) as pool:
             list(pool.map(one, range(len(eyes))))
-        return vis, back
+        return vis, facing
 
 
 def side_masks(
     vis: UInt8[np.ndarray, "views faces"],
-    back: Bool[np.ndarray, "views faces"],
-    dirs: Float[np.ndarray, "views 3"],
+    facing: Float[np.ndarray, "views faces"],
     closed: bool,
-    rounds: int = 3,
-    neighbours: int = 6,
-    chunk: int = 4096,
+    reach: float,
+    chunk: int = 16384,
 ) -> tuple[UInt8[np.ndarray, "views faces"], UInt8[np.ndarray, "views faces"] | None]:
     """Front and back masks with the unmeasured entries filled (see the module docstring).
 
-    ``rounds`` of dilation reach ``rounds`` sample spacings past a face's silhouette
-    circle, more than the interpolation's k-neighbourhood; entries still unfilled are 0
-    (only eyes that see the other side, from which the face's solid angle is 0, reach them).
-    The back mask is None for closed meshes.
+    ``facing`` is n_i . (E_j - c_i) (> 0: sample eye j sees face i's front). An entry of a
+    side that sample eye j cannot see is given that side's mean measured visibility over
+    the sample eyes near its silhouette (0 < facing < ``reach``, the distance the
+    interpolation's k-neighbourhood spans): the visibility at grazing, which is what an eye
+    just on the seen side of the silhouette interpolates towards. Entries far past the
+    silhouette are only reached by eyes that see the other side, from which the face's
+    solid angle is 0. The back mask is None for closed meshes.
     """
-    from scipy.spatial import cKDTree
-
-    _, nbr = cKDTree(dirs).query(dirs, k=neighbours + 1)
-    nbr = nbr[:, 1:]  # (views, neighbours), without the view itself
-    sides = [~back] if closed else [~back, back]
     out = []
-    for measured in sides:
+    for sign in (1.0,) if closed else (1.0, -1.0):
         filled = np.empty_like(vis)
         for lo in range(0, vis.shape[1], chunk):
             sl = slice(lo, lo + chunk)
-            val = vis[:, sl].astype(np.float32)
-            known = measured[:, sl].copy()
-            val[~known] = 0.0
-            for _ in range(rounds):
-                kn = known[nbr]  # (views, neighbours, faces)
-                cnt = kn.sum(axis=1)
-                mean = (val[nbr] * kn).sum(axis=1) / np.maximum(cnt, 1)
-                new = ~known & (cnt > 0)
-                val[new] = mean[new]
-                known |= new
-            filled[:, sl] = np.rint(val).astype(np.uint8)
+            s = sign * facing[:, sl]
+            v = vis[:, sl]
+            measured = s > 0
+            near = measured & (s < reach)
+            n_near = near.sum(axis=0)
+            grazing = np.where(near, v, 0).sum(axis=0, dtype=np.int64)
+            n_all = measured.sum(axis=0)
+            overall = np.where(measured, v, 0).sum(axis=0, dtype=np.int64)
+            fill = np.where(
+                n_near > 0,
+                grazing / np.maximum(n_near, 1),
+                overall / np.maximum(n_all, 1),
+            )
+            filled[:, sl] = np.where(measured, v, np.rint(fill).astype(np.uint8)[None, :])
         out.append(filled)
     return out[0], (None if closed else out[1])

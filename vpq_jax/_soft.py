@@ -123,9 +123,12 @@ class SoftModel(eqx.Module):
         pts, owner = sample_points(mesh, count, seed)
         closed = is_closed(mesh)
         builder = MaskBuilder(mesh, pts, owner, closed)
-        vis, back = builder.masks(distance_factor * dirs, threads=threads)
-        front_m, back_m = side_masks(vis[:, order], back[:, order], dirs, closed)
-        del vis, back
+        vis, facing = builder.masks(distance_factor * dirs, threads=threads)
+        # the k-neighbourhood spans ~1.5 sample spacings; moving an eye at distance D by an
+        # angle a changes n . (E - c) by at most D a
+        reach = 1.5 * distance_factor * np.sqrt(4 * np.pi / len(dirs))
+        front_m, back_m = side_masks(vis[:, order], facing[:, order], closed, reach)
+        del vis, facing
         if back_m is None:
             back_m = np.zeros((len(dirs), 0), dtype=np.uint8)
         q = mesh.face_areas / mesh.face_areas.sum()

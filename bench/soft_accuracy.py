@@ -1,0 +1,186 @@
+"""Accuracy of the soft model against the exact item-buffer pass (issue 7's acceptance).
+
+For each mesh: 642 Fibonacci views on the default viewpoint sphere, the exact pass at 512^2
+(1024^2 above 50k faces, `vpq_jax._verify.default_resolution`), a `SoftModel` with default
+options; per measure the Spearman rho across views, the median and p95 relative error and
+the exact regret of the soft model's best sample view in % of the range
+(`vpq_jax._verify.agreement`). Then, on three meshes (two non-convex), the gradient of the
+soft KL and entropy against float64 central differences of the same soft function at 50
+random eyes.
+
+The exact sweeps are slow (minutes for 100k faces at 1024^2): ``--cache DIR`` keeps them
+as .npz files keyed by mesh, resolution and views, reused while the vpq_jax version and
+the mesh file are unchanged.
+
+Run: ``python bench/soft_accuracy.py [--meshes DIR] [--cache DIR] [--views 642]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _common import SHARED_MESHES, markdown_table  # noqa: E402
+
+MESHES = (
+    "lucy.obj",
+    "armadillo.obj",
+    "stanford-bunny.obj",
+    "chair_model24765.obj",
+    "mug.obj",
+    "quadknot.obj",
+    "testscene_flat.ply",
+    "cesium_milk_truck_flat.ply",
+)
+GRADIENT_MESHES = ("chair_model24765.obj", "testscene_flat.ply", "quadknot.obj")
+
+
+def exact_sweep_cached(mesh, path: Path, views: int, resolution: int, cache: Path | None):
+    import vpq_jax as vq
+
+    eyes = vq.viewpoints(mesh, vq.sphere_points(views))
+    key = hashlib.sha1(path.read_bytes()).hexdigest()[:12]
+    fn = None
+    if cache is not None:
+        cache.mkdir(parents=True, exist_ok=True)
+        fn = cache / f"{path.name}-{key}-{resolution}-{views}-{vq.__version__}.npz"
+        if fn.exists():
+            return dict(np.load(fn)), float("nan")
+    t0 = time.perf_counter()
+    ex = vq.exact_sweep(mesh, eyes, resolution=resolution)
+    dt = time.perf_counter() - t0
+    if fn is not None:
+        np.savez(fn, **ex)
+    return ex, dt
+
+
+def accuracy(meshes_dir: Path, views: int, cache: Path | None) -> None:
+    import jax
+
+    import vpq_jax as vq
+    from vpq_jax._verify import agreement, default_resolution
+
+    rows = []
+    for name in MESHES:
+        path = meshes_dir / name
+        if not path.exists():
+            print(f"skipped {name}: not found", file=sys.stderr)
+            continue
+        mesh = vq.load_mesh(path)
+        res = default_resolution(mesh.num_faces)
+        ex, t_exact = exact_sweep_cached(mesh, path, views, res, cache)
+        t0 = time.perf_counter()
+        model = vq.SoftModel.build(mesh)
+        t_build = time.perf_counter() - t0
+        eyes = vq.viewpoints(mesh, vq.sphere_points(views))
+        soft = jax.tree.map(np.asarray, model.sweep(eyes))
+        for k in ("entropy", "kl", "heuristic"):
+            a = agreement(soft[k], ex[k], maximise=vq.MAXIMISE[k])
+            rows.append(
+                [
+                    name,
+                    mesh.num_faces,
+                    res,
+                    k,
+                    f"{a['rho']:.4f}",
+                    f"{a['median_rel'] * 100:.2f}",
+                    f"{a['p95_rel'] * 100:.2f}",
+                    f"{a['regret_pct']:.2f}",
+                    f"{t_build:.1f}",
+                ]
+            )
+        print(f"[{name}] build {t_build:.1f} s, exact sweep {t_exact:.0f} s", file=sys.stderr)
+    print(f"## Soft vs exact, {views} Fibonacci views\n")
+    print(
+        markdown_table(
+            [
+                "mesh",
+                "faces",
+                "exact res",
+                "measure",
+                "rho",
+                "median rel %",
+                "p95 rel %",
+                "regret % range",
+                "build s",
+            ],
+            rows,
+        )
+    )
+
+
+def gradients(meshes_dir: Path, count: int = 50) -> None:
+    import jax
+    import jax.numpy as jnp
+
+    import vpq_jax as vq
+
+    jax.config.update("jax_enable_x64", True)
+    rows = []
+    for name in GRADIENT_MESHES:
+        path = meshes_dir / name
+        if not path.exists():
+            continue
+        mesh = vq.load_mesh(path)
+        model = vq.SoftModel.build(mesh, dtype=jnp.float64)
+        rng = np.random.default_rng(5)
+        d = rng.normal(size=(count, 3))
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        eyes = jnp.asarray(mesh.center + (2.0 + 2.0 * rng.random((count, 1))) * mesh.radius * d)
+        h = 1e-6 * mesh.radius
+        for measure in ("kl", "entropy"):
+            f = jax.jit(jax.vmap(lambda e, m=measure, mod=model: mod.measure(e, m)))
+            g = np.asarray(
+                jax.jit(jax.vmap(jax.grad(lambda e, m=measure, mod=model: mod.measure(e, m))))(eyes)
+            )
+            fd = np.stack(
+                [
+                    (np.asarray(f(eyes + s)) - np.asarray(f(eyes - s))) / (2 * h)
+                    for s in np.eye(3) * h
+                ],
+                axis=1,
+            )
+            err = np.linalg.norm(g - fd, axis=1) / np.linalg.norm(fd, axis=1)
+            rows.append(
+                [
+                    name,
+                    measure,
+                    count,
+                    f"{np.median(err):.1e}",
+                    f"{err.max():.1e}",
+                    int((err < 1e-3).sum()),
+                ]
+            )
+    print(f"\n## Gradients vs float64 central differences (h = 1e-6 radius), {count} eyes\n")
+    print(
+        markdown_table(
+            ["mesh", "measure", "eyes", "median rel err", "max rel err", "eyes with err < 1e-3"],
+            rows,
+        )
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--meshes", type=Path, default=SHARED_MESHES)
+    ap.add_argument("--cache", type=Path, default=None, help="directory for exact sweeps")
+    ap.add_argument("--views", type=int, default=642)
+    ap.add_argument("--no-gradients", action="store_true")
+    args = ap.parse_args(argv)
+    warnings.simplefilter("ignore")  # degenerate-face notices of the real meshes
+    accuracy(args.meshes, args.views, args.cache)
+    if not args.no_gradients:
+        gradients(args.meshes)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -35,7 +35,7 @@ from ._viewpoints import DEFAULT_DISTANCE_FACTOR, sphere_points
 
 SOFT_MEASURES = ("entropy", "entropy_background", "kl", "heuristic")
 DEFAULT_POINTS = 8192
-RAY_BUDGET = 210_000_000  # default samples x points
+RAY_BUDGET = 130_000_000  # default samples x points
 FOUR_PI = 4.0 * np.pi
 
 
@@ -85,8 +85,8 @@ class SoftModel(eqx.Module):
         Args:
             samples: M, number of sample viewpoints (Fibonacci directions) with masks.
                 Default: as many as a budget of `RAY_BUDGET` occlusion rays allows
-                (points x M), between 642 and 2562: 2562 up to ~80k faces, 2100 for lucy
-                (100k), 783 for a 270k-face mesh. Accuracy grows with M (on the TestScene,
+                (points x M), between 642 and 2562: 2562 up to ~50k faces, 1300 for lucy
+                (100k), 642 above 200k. Accuracy grows with M (on the TestScene,
                 Spearman rho of H against the exact pass: 0.970 at 642, 0.985 at 1282,
                 0.993 at 2562), precompute time and mask memory (M x F bytes) linearly.
             points: surface sample points for the masks (default max(F, 8192)); at least

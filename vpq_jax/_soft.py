@@ -25,7 +25,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Bool, Float, Int, UInt8
+from jaxtyping import Array, Float, Int, UInt8
 
 from ._measures import plogq
 from ._mesh import Mesh
@@ -57,6 +57,7 @@ class SoftModel(eqx.Module):
     center: Float[Array, "3"]
     radius: Float[Array, ""]
     closed: bool = eqx.field(static=True)
+    n_exact: int = eqx.field(static=True)  # faces with the exact form (first internally)
     k: int = eqx.field(static=True)
     kappa: float = eqx.field(static=True)
     form: str = eqx.field(static=True)
@@ -146,6 +147,7 @@ class SoftModel(eqx.Module):
             center=jnp.asarray(mesh.center, dtype),
             radius=jnp.asarray(mesh.radius, dtype),
             closed=closed,
+            n_exact=len(exact_idx),
             k=int(k),
             kappa=float(kappa),
             form=form,
@@ -171,43 +173,67 @@ class SoftModel(eqx.Module):
             raise ValueError(f"eye must have shape (3,), got {eye.shape}; vmap for batches")
         return (eye - self.center) / self.radius
 
-    def visibility(self, eye: Float[Array, "3"]) -> Float[Array, " faces"]:
-        """Soft visible fraction in [0, 1] of the side of each face that looks at ``eye``
-        (mesh face order)."""
-        return self._visibility(eye, self._back(self.local(eye)))[self.inverse]
-
-    def _visibility(
-        self, eye: Float[Array, "3"], back: Bool[Array, " faces"]
-    ) -> Float[Array, " faces"]:
-        """Internal order. Visible fraction of the side of each face that looks at ``eye``
-        (``back``: that side is the back; always 0 for closed meshes), interpolated over
-        the k nearest sample views from that side's mask."""
+    def _weights(self, eye: Float[Array, "3"]) -> tuple[Array, Array]:
+        """The k nearest sample views of ``eye`` and their normalised weights (scaled by
+        1 / LEVELS so that mask bytes multiply straight into fractions)."""
         e = self.local(eye)
         u = e / jnp.linalg.norm(e)
         sims, idx = jax.lax.top_k(self.sample_dirs @ u, self.k + 1)
         kern = jnp.exp(self.kappa * (sims - 1.0))
         w = kern[: self.k] - kern[self.k]
-        w = w / (LEVELS * jnp.maximum(w.sum(), 1e-30))
-        front = sum(w[j] * self.front_masks[idx[j]].astype(w.dtype) for j in range(self.k))
+        return idx[: self.k], w / (LEVELS * jnp.maximum(w.sum(), 1e-30))
+
+    def _mask(self, masks: Array, idx: Array, w: Array, cols: slice) -> Array:
+        return sum(w[j] * masks[idx[j], cols].astype(w.dtype) for j in range(self.k))
+
+    def _visibility_part(self, idx: Array, w: Array, back: Array, cols: slice) -> Array:
+        """Visible fraction of the side of each face (internal columns ``cols``) that looks
+        at the eye (``back``: that side is the back; always 0 for closed meshes),
+        interpolated over the k nearest sample views from that side's mask."""
+        front = self._mask(self.front_masks, idx, w, cols)
         if self.closed:
             return jnp.where(back, 0.0, front)
-        rear = sum(w[j] * self.back_masks[idx[j]].astype(w.dtype) for j in range(self.k))
-        return jnp.where(back, rear, front)
+        return jnp.where(back, self._mask(self.back_masks, idx, w, cols), front)
+
+    def _parts(self, eye: Float[Array, "3"], visibility: Array | None = None) -> list[Array]:
+        """Soft solid angles in the internal order, as [exact-form faces, point-form faces]:
+        the measures sum each part on its own (no concatenated temporary)."""
+        e = self.local(eye)
+        idx, w = self._weights(eye)
+        ne = self.n_exact
+        out = []
+        for table, form, cols in (
+            (self.exact_faces, "exact", slice(0, ne)),
+            (self.point_faces, "point", slice(ne, None)),
+        ):
+            omega, inv_scale = signed_solid_angles(table, e, form)
+            if visibility is None:
+                vis = self._visibility_part(idx, w, facing_back(table, e), cols)
+            else:
+                vis = visibility[cols]
+            out.append(self._magnitude(omega, inv_scale) * vis)
+        return out
+
+    def _internal(self, eye: Float[Array, "3"], visibility: Array | None = None) -> Array:
+        """Soft solid angles in the internal face order."""
+        return jnp.concatenate(self._parts(eye, visibility))
+
+    def visibility(self, eye: Float[Array, "3"]) -> Float[Array, " faces"]:
+        """Soft visible fraction in [0, 1] of the side of each face that looks at ``eye``
+        (mesh face order)."""
+        e = self.local(eye)
+        idx, w = self._weights(eye)
+        ne = self.n_exact
+        parts = [
+            self._visibility_part(idx, w, facing_back(self.exact_faces, e), slice(0, ne)),
+            self._visibility_part(idx, w, facing_back(self.point_faces, e), slice(ne, None)),
+        ]
+        return jnp.concatenate(parts)[self.inverse]
 
     def _signed(self, e: Float[Array, "3"]) -> tuple[Array, Array]:
         oe, ie = signed_solid_angles(self.exact_faces, e, "exact")
         op, ip = signed_solid_angles(self.point_faces, e, "point")
         return jnp.concatenate([oe, op]), jnp.concatenate([ie, ip])
-
-    def _back(self, e: Float[Array, "3"]) -> Bool[Array, " faces"]:
-        return jnp.concatenate([facing_back(self.exact_faces, e), facing_back(self.point_faces, e)])
-
-    def _internal(self, eye: Float[Array, "3"], visibility: Array | None = None) -> Array:
-        """Soft solid angles in the internal face order."""
-        e = self.local(eye)
-        omega, inv_scale = self._signed(e)
-        vis = self._visibility(eye, self._back(e)) if visibility is None else visibility
-        return self._magnitude(omega, inv_scale) * vis
 
     def unoccluded(self, eye: Float[Array, "3"]) -> Float[Array, " faces"]:
         """Solid angles of the face sides facing ``eye`` without occlusion (two-sided),
@@ -234,10 +260,10 @@ class SoftModel(eqx.Module):
         """Soft measures ``names`` at one eye, from fused sums over faces (the heuristic's
         extra per-face exponential is only computed when asked for)."""
         _check_names(names)
-        a = self._internal(eye)
-        s0 = a.sum()
-        s1 = plogq(a, a).sum()
-        s2 = (a * self.log_q).sum()
+        parts = self._parts(eye)
+        s0 = sum(a.sum() for a in parts)
+        s1 = sum(plogq(a, a).sum() for a in parts)
+        s2 = self._parts_dot(parts, self.log_q)
         ok = s0 > 0
         s0s = jnp.where(ok, s0, 1.0)
         log_s0 = jnp.log(s0s)
@@ -252,10 +278,16 @@ class SoftModel(eqx.Module):
             # fits the bounding sphere at this distance: Omega_img = 4 asin(1 / |e|^2)
             e = self.local(eye)
             omega_img = 4.0 * jnp.arcsin(jnp.minimum(1.0 / jnp.dot(e, e), 1.0))
-            pix = a * (self.resolution**2 / omega_img)
-            seen = (1.0 - jnp.exp(-pix)) * self.valid
-            out["heuristic"] = seen.sum() / self.valid.sum() + s0 / omega_img
+            scale = self.resolution**2 / omega_img
+            seen = [1.0 - jnp.exp(-a * scale) for a in parts]
+            n_seen = self._parts_dot(seen, self.valid)
+            out["heuristic"] = n_seen / self.valid.sum() + s0 / omega_img
         return {k: out[k] for k in names}
+
+    def _parts_dot(self, parts: list[Array], row: Array) -> Array:
+        """sum_i parts_i * row_i with ``row`` (F,) in the internal order."""
+        ne = self.n_exact
+        return (parts[0] * row[:ne]).sum() + (parts[1] * row[ne:]).sum()
 
     def measure(self, eye: Float[Array, "3"], name: str = "kl") -> Float[Array, ""]:
         """One soft measure at ``eye``: "kl", "entropy", "entropy_background" or "heuristic"."""

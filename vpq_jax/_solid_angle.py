@@ -145,10 +145,12 @@ def smooth_abs(x: Array, inv_delta: Array) -> Array:
 
 
 def facing_back(table: FaceTable, e: Float[Array, "3"]) -> Bool[Array, " faces"]:
-    """True where the eye sees the face's back: N.(e - v0) < 0, the sign of the signed
-    solid angle. Only multiply-adds, so XLA recomputes it inside each fusion instead of
-    materialising the (expensive) solid angles for a second consumer."""
-    return e[0] * table.n[0] + e[1] * table.n[1] + e[2] * table.n[2] < table.d
+    """True where the eye sees the face's back: N.(e - c) < 0, the sign of the signed
+    solid angle (N.c = N.v0 for a flat triangle). Only multiply-adds on the rows n and c,
+    so XLA recomputes it inside each fusion instead of materialising the (expensive)
+    solid angles for a second consumer."""
+    c0, c1, c2 = e[0] - table.c[0], e[1] - table.c[1], e[2] - table.c[2]
+    return table.n[0] * c0 + table.n[1] * c1 + table.n[2] * c2 < 0
 
 
 def signed_solid_angles(
@@ -158,8 +160,8 @@ def signed_solid_angles(
     the face's normal points at the eye, and the inverse of each face's face-on solid angle,
     2 d^2 / |N| (0 for degenerate faces): the unit of the silhouette clamp's width."""
     ee = jnp.dot(e, e)
-    num = e[0] * table.n[0] + e[1] * table.n[1] + e[2] * table.n[2] - table.d  # N.(e - v0)
     if form == "exact":
+        num = e[0] * table.n[0] + e[1] * table.n[1] + e[2] * table.n[2] - table.d  # N.(e - v0)
         v = table.v
         ev0 = e[0] * v[0] + e[1] * v[1] + e[2] * v[2]
         ev1 = e[0] * v[3] + e[1] * v[4] + e[2] * v[5]
@@ -174,8 +176,11 @@ def signed_solid_angles(
         den = la * lb * lc + ab * lc + ac * lb + bc * la
         omega = 2.0 * atan2(num, den)
     elif form == "point":
-        ec = e[0] * table.c[0] + e[1] * table.c[1] + e[2] * table.c[2]
-        dist2 = table.csq - 2.0 * ec + ee  # |e - c|^2
+        # from the rows n and c alone (|c|^2 and N.c recomputed, not loaded): the sweep
+        # reads every face row once per view, so fewer rows is less memory traffic
+        c0, c1, c2 = e[0] - table.c[0], e[1] - table.c[1], e[2] - table.c[2]  # e - c
+        num = table.n[0] * c0 + table.n[1] * c1 + table.n[2] * c2  # N.(e - c) = N.(e - v0)
+        dist2 = c0 * c0 + c1 * c1 + c2 * c2  # |e - c|^2
         r = jax.lax.rsqrt(dist2)
         omega = 0.5 * num * (r * r * r)  # A cos / d^2 = N.(e - c) / (2 d^3)
     else:

@@ -186,12 +186,3 @@ def signed_solid_angles(
     else:
         raise ValueError(f"unknown solid angle form {form!r}: use 'exact' or 'point'")
     return omega, dist2 * table.inv_nn
-
-
-def solid_angles(
-    table: FaceTable, e: Float[Array, "3"], form: str = "exact", width: float = 0.02
-) -> Float[Array, " faces"]:
-    """Unoccluded solid angles of the face sides facing ``e`` (two-sided), smoothed at
-    edge-on within ``width`` (units of cos theta)."""
-    omega, inv_scale = signed_solid_angles(table, e, form)
-    return smooth_abs(omega, inv_scale / width) if width > 0 else jnp.abs(omega)

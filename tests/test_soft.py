@@ -195,3 +195,28 @@ def test_invariant_to_translation_and_scale(scene_mesh):
     sb = b.sweep(jnp.asarray(eyes_moved, jnp.float32))
     for k in sa:
         assert np.allclose(np.asarray(sa[k]), np.asarray(sb[k]), rtol=1e-4, atol=1e-5), k
+
+
+def test_exact_visibility_refinement_matches_the_exact_pass():
+    # With the visible fractions ray-cast at the eye itself (no interpolation) the soft
+    # solid angles of an occluded scene follow the exact item buffer, up to the model's
+    # a_i = Omega_i * (visible area fraction) for partly hidden faces, an error that shrinks
+    # with face size: so the scene is subdivided (1536 faces). Measured: L1 error 0.2-3.7 %
+    # per view with the refinement, 1.9-7.3 % with the interpolated masks; |dH| <= 2.4e-3.
+    from vpq_jax._soft import exact_visibility
+
+    box = trimesh.creation.box((1.0, 1.0, 1.0)).subdivide().subdivide().subdivide()
+    plate = trimesh.creation.box((3.0, 0.1, 3.0)).subdivide().subdivide().subdivide()
+    plate.apply_translation([0.0, -0.6, 0.0])
+    mesh = vq.load_mesh(trimesh.util.concatenate([box, plate]))
+    model = SoftModel.build(mesh, samples=162, points=40000)
+    for eye in vq.viewpoints(mesh, vq.sphere_points(5)):
+        e32 = jnp.asarray(eye, jnp.float32)
+        vis = jnp.asarray(exact_visibility(mesh, eye, points=40000), jnp.float32)
+        refined = np.asarray(model.solid_angles(e32, vis))
+        interp = np.asarray(model.solid_angles(e32))
+        exact = vq.exact_view(mesh, eye, resolution=1024).solid_angles
+        err = np.abs(refined - exact).sum() / exact.sum()
+        assert err < 5e-2
+        assert err < np.abs(interp - exact).sum() / exact.sum()
+        assert abs(float(vq.entropy(refined)) - float(vq.entropy(exact))) < 5e-3

@@ -88,8 +88,9 @@ class SoftModel(eqx.Module):
                 Default: as many as a budget of `RAY_BUDGET` occlusion rays allows
                 (points x M), between 642 and 2562: 2562 up to ~50k faces, 1300 for lucy
                 (100k), 642 above 200k. Accuracy grows with M (on the TestScene,
-                Spearman rho of H against the exact pass: 0.970 at 642, 0.985 at 1282,
-                0.993 at 2562), precompute time and mask memory (M x F bytes) linearly.
+                Spearman rho of H against the exact pass was 0.970 at 642, 0.985 at 1282
+                and 0.993 at 2562 with the interpolation this one replaced), precompute
+                time and mask memory (M x F bytes per face side) linearly.
             points: surface sample points for the masks (default max(F, 8192)); at least
                 one per non-degenerate face, the rest area-weighted.
             k: sample directions interpolated per eye.
@@ -98,11 +99,12 @@ class SoftModel(eqx.Module):
             form: "exact" (triangle solid angle), "point" (A cos / d^2 at the centroid) or
                 "auto" (exact for faces wider than `AUTO_EXACT_EXTENT` bounding radii,
                 point for the rest, whose relative error is then ~1e-6).
-            width: back-face clamp width, in units of cos(theta).
+            width: width of the edge-on smoothing of |Omega|, in units of cos(theta).
             distance_factor: sample eyes at ``center + distance_factor * radius * d``.
             resolution: image side the soft heuristic imitates (pixels).
             seed: seed of the surface sample points.
             dtype: float32 (default) or float64 (needs ``jax_enable_x64``).
+            threads: host threads casting the occlusion rays.
         """
         exact_idx, point_idx = split_faces(mesh, form)
         order = np.concatenate([exact_idx, point_idx])

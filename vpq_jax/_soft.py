@@ -117,7 +117,7 @@ class SoftModel(eqx.Module):
         if width < 0:
             raise ValueError(f"width must be >= 0, got {width}")
         t0 = time.perf_counter()
-        count = max(mesh.num_faces, DEFAULT_POINTS) if points is None else int(points)
+        count = _point_count(mesh, points)
         if samples is None:
             samples = int(np.clip(RAY_BUDGET // count, 642, 2562))
         dirs = sample_directions(int(samples))
@@ -197,17 +197,21 @@ class SoftModel(eqx.Module):
             return jnp.where(back, 0.0, front)
         return jnp.where(back, self._mask(self.back_masks, idx, w, cols), front)
 
+    def _groups(self) -> tuple[tuple[FaceTable, str, slice], ...]:
+        """(face table, solid-angle form, internal columns) of the two face groups."""
+        ne = self.n_exact
+        return (
+            (self.exact_faces, "exact", slice(0, ne)),
+            (self.point_faces, "point", slice(ne, None)),
+        )
+
     def _parts(self, eye: Float[Array, "3"], visibility: Array | None = None) -> list[Array]:
         """Soft solid angles in the internal order, as [exact-form faces, point-form faces]:
         the measures sum each part on its own (no concatenated temporary)."""
         e = self.local(eye)
         idx, w = self._weights(eye)
-        ne = self.n_exact
         out = []
-        for table, form, cols in (
-            (self.exact_faces, "exact", slice(0, ne)),
-            (self.point_faces, "point", slice(ne, None)),
-        ):
+        for table, form, cols in self._groups():
             omega, inv_scale = signed_solid_angles(table, e, form)
             if visibility is None:
                 vis = self._visibility_part(idx, w, facing_back(table, e), cols)
@@ -225,23 +229,21 @@ class SoftModel(eqx.Module):
         (mesh face order)."""
         e = self.local(eye)
         idx, w = self._weights(eye)
-        ne = self.n_exact
         parts = [
-            self._visibility_part(idx, w, facing_back(self.exact_faces, e), slice(0, ne)),
-            self._visibility_part(idx, w, facing_back(self.point_faces, e), slice(ne, None)),
+            self._visibility_part(idx, w, facing_back(table, e), cols)
+            for table, _, cols in self._groups()
         ]
         return jnp.concatenate(parts)[self.inverse]
-
-    def _signed(self, e: Float[Array, "3"]) -> tuple[Array, Array]:
-        oe, ie = signed_solid_angles(self.exact_faces, e, "exact")
-        op, ip = signed_solid_angles(self.point_faces, e, "point")
-        return jnp.concatenate([oe, op]), jnp.concatenate([ie, ip])
 
     def unoccluded(self, eye: Float[Array, "3"]) -> Float[Array, " faces"]:
         """Solid angles of the face sides facing ``eye`` without occlusion (two-sided),
         in mesh face order."""
-        omega, inv_scale = self._signed(self.local(eye))
-        return self._magnitude(omega, inv_scale)[self.inverse]
+        e = self.local(eye)
+        parts = [
+            self._magnitude(*signed_solid_angles(table, e, form))
+            for table, form, _ in self._groups()
+        ]
+        return jnp.concatenate(parts)[self.inverse]
 
     def solid_angles(
         self, eye: Float[Array, "3"], visibility: Float[Array, " faces"] | None = None
@@ -288,8 +290,8 @@ class SoftModel(eqx.Module):
 
     def _parts_dot(self, parts: list[Array], row: Array) -> Array:
         """sum_i parts_i * row_i with ``row`` (F,) in the internal order."""
-        ne = self.n_exact
-        return (parts[0] * row[:ne]).sum() + (parts[1] * row[ne:]).sum()
+        groups = self._groups()
+        return sum((p * row[g[2]]).sum() for p, g in zip(parts, groups, strict=True))
 
     def measure(self, eye: Float[Array, "3"], name: str = "kl") -> Float[Array, ""]:
         """One soft measure at ``eye``: "kl", "entropy", "entropy_background" or "heuristic"."""
@@ -325,6 +327,11 @@ def sample_directions(m: int) -> Float[np.ndarray, "m 3"]:
     return sphere_points(m) @ (rz @ ry @ rx).T
 
 
+def _point_count(mesh: Mesh, points: int | None) -> int:
+    """Surface sample points: ``points``, or by default max(F, `DEFAULT_POINTS`)."""
+    return max(mesh.num_faces, DEFAULT_POINTS) if points is None else int(points)
+
+
 def _check_names(names: tuple[str, ...]) -> None:
     bad = [n for n in names if n not in SOFT_MEASURES]
     if bad or not names:
@@ -343,8 +350,7 @@ def exact_visibility(
 ) -> Float[np.ndarray, " faces"]:
     """Visible fraction of the side of every face that looks at ``eye``, by ray casting
     surface sample points (host). Use as `SoftModel.solid_angles(eye, visibility=...)`."""
-    count = max(mesh.num_faces, DEFAULT_POINTS) if points is None else int(points)
-    pts, owner = sample_points(mesh, count, seed)
+    pts, owner = sample_points(mesh, _point_count(mesh, points), seed)
     e = (np.asarray(eye, np.float64) - mesh.center) / mesh.radius
     frac, _ = MaskBuilder(mesh, pts, owner, closed=is_closed(mesh)).visible_fraction(e)
     return frac

@@ -121,6 +121,15 @@ def sweep_batch_default() -> int | None:
     return None if p is None or p.default is inspect.Parameter.empty else p.default
 
 
+def sweep_backend(model: Any, eyes: Any) -> str:
+    """Which backend ``model.sweep(eyes)`` uses by default: "kernel", or "jax (why)"."""
+    why = getattr(model, "_kernel_unusable", None)
+    if why is None:
+        return "jax (this version has no kernel)"
+    reason = why(eyes)
+    return "kernel" if reason is None else f"jax ({reason})"
+
+
 def sweep_has_names() -> bool:
     """Whether `SoftModel.sweep` takes ``names`` (compute only the requested measures)."""
     from vpq_jax._soft import SoftModel
@@ -134,13 +143,14 @@ def time_sweep(
     repeats: int,
     batch_size: int | None,
     names: tuple[str, ...] | None = None,
+    backend: str | None = None,
 ) -> dict[str, Any]:
     """First ``model.sweep`` (compile + run) and ``repeats`` warm calls, and the peak RSS
     during them (VmHWM reset before the first call). ``batch_size`` None: the library's
-    default; ``names`` None: all measures (the library's default)."""
+    default; ``names`` None: all measures; ``backend`` None: the library's default."""
     import jax
 
-    kw: dict[str, Any] = {}
+    kw: dict[str, Any] = {} if backend is None else {"backend": backend}
     if batch_size is not None:
         kw["batch_size"] = batch_size
     if names is not None:
@@ -504,6 +514,11 @@ def main(argv: list[str] | None = None) -> int:
     else:
         hkl_how = "jax.lax.map over model.measures keeping those two outputs"
         t_hkl = time_selected(model, eyes, hkl, args.repeats, args.batch_size or 32)
+    backend = sweep_backend(model, eyes)
+    t_hkl_jax = None
+    if backend == "kernel":
+        log(f"{main_spec.name}: sweep {views} views, H and KL, backend='jax'")
+        t_hkl_jax = time_sweep(model, eyes, args.repeats, args.batch_size, hkl, "jax")["median"]
     log(f"{main_spec.name}: exact_view x {args.exact_views}")
     ex = time_exact(mesh, eyes, args.exact_views, args.exact_resolution)
     soft_view = sw["median"] / views
@@ -522,6 +537,7 @@ def main(argv: list[str] | None = None) -> int:
         [f"first sweep s ({views} views, compile included)", fmt_s(sw["first"]), ""],
         [f"warm sweep s ({views} views, all 4 measures)", fmt_s(sw["median"]), "<= 1.0"],
         [f"warm sweep s ({views} views, H and KL only)", fmt_s(t_hkl), "<= 1.0"],
+        ["  sweep backend (library default)", backend, ""],
         ["warm sweep, each call s", " ".join(f"{x:.3f}" for x in sw["warm"]), ""],
         ["ns per face-view pair", f"{sw['median'] / (f * views) * 1e9:.2f}", ""],
         ["CPU s / wall s during the warm sweeps (cores busy)", f"{sw['cores']:.2f}", ""],
@@ -532,10 +548,20 @@ def main(argv: list[str] | None = None) -> int:
             "",
         ],
         ["speedup per view, exact / soft", f"{median(ex) / soft_view:.0f}x", ">= 100x"],
+        [
+            "speedup per view, exact / soft (H and KL only)",
+            f"{median(ex) / (t_hkl / views):.0f}x",
+            "",
+        ],
         ["process ru_maxrss MB (after load, build, sweeps, exact)", fmt_mb(maxrss_1), "<= 4096"],
         ["peak RSS MB during the sweeps (this process, VmHWM reset)", fmt_mb(sw["peak"]), ""],
         ["  RSS MB just before the sweeps", fmt_mb(sw["rss_before"]), ""],
     ]
+    if t_hkl_jax is not None:
+        rows += [
+            [f"warm sweep s ({views} views, H and KL, backend='jax')", fmt_s(t_hkl_jax), ""],
+            ["  kernel speedup over the JAX sweep (H and KL)", f"{t_hkl_jax / t_hkl:.2f}x", ""],
+        ]
     if child:
         rows += [
             [

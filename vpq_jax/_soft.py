@@ -27,6 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int, UInt8
 
+from . import _kernel
 from ._measures import plogq
 from ._mesh import Mesh
 from ._occlusion import LEVELS, MaskBuilder, is_closed, sample_points, side_masks
@@ -34,6 +35,7 @@ from ._solid_angle import FaceTable, facing_back, signed_solid_angles, smooth_ab
 from ._viewpoints import DEFAULT_DISTANCE_FACTOR, sphere_points
 
 SOFT_MEASURES = ("entropy", "entropy_background", "kl", "heuristic")
+SWEEP_BACKENDS = ("auto", "jax", "kernel")
 DEFAULT_POINTS = 8192
 RAY_BUDGET = 130_000_000  # default samples x points
 FOUR_PI = 4.0 * np.pi
@@ -108,9 +110,7 @@ class SoftModel(eqx.Module):
         """
         exact_idx, point_idx = split_faces(mesh, form)
         order = np.concatenate([exact_idx, point_idx])
-        if samples is not None and (
-            not isinstance(samples, (int, np.integer)) or samples < k + 1
-        ):
+        if samples is not None and (not isinstance(samples, (int, np.integer)) or samples < k + 1):
             raise ValueError(f"samples must be an integer > k = {k}, got {samples!r}")
         if not isinstance(k, (int, np.integer)) or k < 1:
             raise ValueError(f"k must be a positive integer, got {k!r}")
@@ -205,13 +205,19 @@ class SoftModel(eqx.Module):
             (self.point_faces, "point", slice(ne, None)),
         )
 
-    def _parts(self, eye: Float[Array, "3"], visibility: Array | None = None) -> list[Array]:
-        """Soft solid angles in the internal order, as [exact-form faces, point-form faces]:
-        the measures sum each part on its own (no concatenated temporary)."""
+    def _parts(
+        self,
+        eye: Float[Array, "3"],
+        visibility: Array | None = None,
+        groups: tuple[tuple[FaceTable, str, slice], ...] | None = None,
+    ) -> list[Array]:
+        """Soft solid angles in the internal order, one array per face group (both groups
+        by default: [exact-form faces, point-form faces]); the measures sum each part on
+        its own (no concatenated temporary)."""
         e = self.local(eye)
         idx, w = self._weights(eye)
         out = []
-        for table, form, cols in self._groups():
+        for table, form, cols in self._groups() if groups is None else groups:
             omega, inv_scale = signed_solid_angles(table, e, form)
             if visibility is None:
                 vis = self._visibility_part(idx, w, facing_back(table, e), cols)
@@ -264,10 +270,45 @@ class SoftModel(eqx.Module):
         """Soft measures ``names`` at one eye, from fused sums over faces (the heuristic's
         extra per-face exponential is only computed when asked for)."""
         _check_names(names)
-        parts = self._parts(eye)
-        s0 = sum(a.sum() for a in parts)
-        s1 = sum(plogq(a, a).sum() for a in parts)
-        s2 = self._parts_dot(parts, self.log_q)
+        groups = self._groups()
+        sums = self._sums(eye, self._parts(eye, groups=groups), groups, "heuristic" in names)
+        return self._finish(eye, sums, names)
+
+    def _pixel_scale(self, eye: Float[Array, "3"]) -> tuple[Array, Array]:
+        """(pixels per steradian, image solid angle) of the image the soft heuristic
+        imitates: ``resolution``^2 pixels fitting the bounding sphere at this distance,
+        Omega_img = 4 asin(1 / |e|^2) in the normalised frame."""
+        e = self.local(eye)
+        omega_img = 4.0 * jnp.arcsin(jnp.minimum(1.0 / jnp.dot(e, e), 1.0))
+        return self.resolution**2 / omega_img, omega_img
+
+    def _sums(
+        self,
+        eye: Float[Array, "3"],
+        parts: list[Array],
+        groups: tuple[tuple[FaceTable, str, slice], ...],
+        heuristic: bool,
+    ) -> Float[Array, "4"]:
+        """The sums over faces that the measures need, over the face groups ``groups``
+        (``parts``: their soft solid angles a_i): sum a, sum a log a, sum a log q and, for
+        the heuristic, sum_i valid_i (1 - exp(-a_i k)), the faces seen with pixel counts
+        P_i ~ a_i k (0 when ``heuristic`` is False)."""
+        zero = jnp.zeros((), self.log_q.dtype)
+        pairs = list(zip(parts, [g[2] for g in groups], strict=True))
+        s0 = sum((a.sum() for a, _ in pairs), zero)
+        s1 = sum((plogq(a, a).sum() for a, _ in pairs), zero)
+        s2 = sum(((a * self.log_q[cols]).sum() for a, cols in pairs), zero)
+        s3 = zero
+        if heuristic:
+            k, _ = self._pixel_scale(eye)
+            s3 = sum((((1.0 - jnp.exp(-a * k)) * self.valid[c]).sum() for a, c in pairs), zero)
+        return jnp.stack([s0, s1, s2, s3])
+
+    def _finish(
+        self, eye: Float[Array, "3"], sums: Float[Array, "4"], names: tuple[str, ...]
+    ) -> dict[str, Float[Array, ""]]:
+        """The measures ``names`` from the sums of `_sums`."""
+        s0, s1, s2, s3 = sums[0], sums[1], sums[2], sums[3]
         ok = s0 > 0
         s0s = jnp.where(ok, s0, 1.0)
         log_s0 = jnp.log(s0s)
@@ -278,20 +319,10 @@ class SoftModel(eqx.Module):
         a0 = jnp.maximum(FOUR_PI - s0, 0.0)
         out["entropy_background"] = jnp.log(FOUR_PI) - (s1 + plogq(a0, a0)) / FOUR_PI
         if "heuristic" in names:
-            # Eq. 1 with pixel counts P_i ~ a_i / (mean pixel solid angle) of an image that
-            # fits the bounding sphere at this distance: Omega_img = 4 asin(1 / |e|^2)
-            e = self.local(eye)
-            omega_img = 4.0 * jnp.arcsin(jnp.minimum(1.0 / jnp.dot(e, e), 1.0))
-            scale = self.resolution**2 / omega_img
-            seen = [1.0 - jnp.exp(-a * scale) for a in parts]
-            n_seen = self._parts_dot(seen, self.valid)
-            out["heuristic"] = n_seen / self.valid.sum() + s0 / omega_img
+            # Eq. 1: fraction of the faces seen + projected area / image area
+            _, omega_img = self._pixel_scale(eye)
+            out["heuristic"] = s3 / self.valid.sum() + s0 / omega_img
         return {k: out[k] for k in names}
-
-    def _parts_dot(self, parts: list[Array], row: Array) -> Array:
-        """sum_i parts_i * row_i with ``row`` (F,) in the internal order."""
-        groups = self._groups()
-        return sum((p * row[g[2]]).sum() for p, g in zip(parts, groups, strict=True))
 
     def measure(self, eye: Float[Array, "3"], name: str = "kl") -> Float[Array, ""]:
         """One soft measure at ``eye``: "kl", "entropy", "entropy_background" or "heuristic"."""
@@ -304,15 +335,46 @@ class SoftModel(eqx.Module):
         eyes: Float[Array, "views 3"],
         batch_size: int = 16,
         names: tuple[str, ...] = SOFT_MEASURES,
+        backend: str = "auto",
     ) -> dict[str, Float[Array, " views"]]:
-        """Soft measures ``names`` (all by default) for many eyes. Views are processed
-        ``batch_size`` at a time (`jax.lax.map`), so memory is bounded by a few
-        batch_size x faces temporaries whatever the number of views."""
+        """Soft measures ``names`` (all by default) for many eyes, with memory bounded by
+        a few batch_size x faces temporaries whatever the number of views.
+
+        backend: "jax" runs the jitted JAX functions (`jax.lax.map` over batches of
+        ``batch_size`` views; any device and dtype); "kernel" sums the point-form faces in
+        the fused numba CPU kernel of `vpq_jax._kernel` (the same formula, ~2-3x faster on
+        CPU, forward only) and the rest in JAX; "auto" (default) takes the kernel wherever
+        it applies (arrays on CPU, float32, k = 6, numba importable, eyes not traced) and
+        JAX otherwise. The two agree to float32 rounding (tests/test_kernel.py).
+        """
         eyes = jnp.asarray(eyes, self.center.dtype)
         if eyes.ndim != 2 or eyes.shape[1] != 3:
             raise ValueError(f"eyes must have shape (views, 3), got {eyes.shape}")
-        _check_names(tuple(names))
-        return _sweep(self, eyes, int(batch_size), tuple(names))
+        names = tuple(names)
+        _check_names(names)
+        if backend not in SWEEP_BACKENDS:
+            raise ValueError(f"unknown sweep backend {backend!r}: use one of {SWEEP_BACKENDS}")
+        reason = self._kernel_unusable(eyes) if backend != "jax" else "not asked for"
+        if backend == "kernel" and reason is not None:
+            raise ValueError(f"backend='kernel' cannot be used here: {reason}")
+        if reason is not None:
+            return _sweep(self, eyes, int(batch_size), names)
+        return _kernel_sweep(self, eyes, int(batch_size), names)
+
+    def _kernel_unusable(self, eyes: Array) -> str | None:
+        """Why the CPU kernel cannot run this sweep, or None if it can."""
+        if any(isinstance(x, jax.core.Tracer) for x in (eyes, self.log_q)):
+            return "the eyes or the model are traced (inside jit, vmap or grad)"
+        if self.log_q.dtype != jnp.float32:
+            return f"the model is {self.log_q.dtype} (the kernel is float32)"
+        if self.k != 6:
+            return f"the model interpolates k = {self.k} sample views (the kernel does 6)"
+        platforms = {d.platform for d in self.log_q.devices()}
+        if platforms != {"cpu"}:
+            return f"the model's arrays are on {sorted(platforms)}, not the CPU"
+        if not _kernel.available():
+            return "numba is not installed"
+        return None
 
 
 def sample_directions(m: int) -> Float[np.ndarray, "m 3"]:
@@ -336,6 +398,53 @@ def _check_names(names: tuple[str, ...]) -> None:
     bad = [n for n in names if n not in SOFT_MEASURES]
     if bad or not names:
         raise ValueError(f"unknown measure(s) {bad}: use names from {SOFT_MEASURES}")
+
+
+@eqx.filter_jit
+def _kernel_inputs(
+    model: SoftModel, eyes: Array, batch_size: int, heuristic: bool
+) -> tuple[Array, ...]:
+    """Per eye: the normalised eye, its sample views and weights, the sums over the
+    exact-form faces and the heuristic's pixel scale (0 if not needed)."""
+    groups = model._groups()[:1]
+
+    def one(eye):
+        idx, w = model._weights(eye)
+        sums = model._sums(eye, model._parts(eye, groups=groups), groups, heuristic)
+        scale = model._pixel_scale(eye)[0] if heuristic else jnp.zeros((), sums.dtype)
+        return model.local(eye), idx, w, sums, scale
+
+    return jax.lax.map(one, eyes, batch_size=batch_size)
+
+
+@eqx.filter_jit
+def _kernel_finish(
+    model: SoftModel, eyes: Array, sums: Array, names: tuple[str, ...]
+) -> dict[str, Array]:
+    return jax.vmap(lambda e, s: model._finish(e, s, names))(eyes, sums)
+
+
+def _kernel_sweep(
+    model: SoftModel, eyes: Array, batch_size: int, names: tuple[str, ...]
+) -> dict[str, Array]:
+    """`SoftModel.sweep` with the point-form faces summed by the CPU kernel."""
+    e, idx, w, sums, scale = _kernel_inputs(model, eyes, batch_size, "heuristic" in names)
+    t, ne = model.point_faces, model.n_exact
+    rows = (t.n[0], t.n[1], t.n[2], t.c[0], t.c[1], t.c[2], t.inv_nn, model.log_q[ne:])
+    point = _kernel.point_sums(
+        np.asarray(e),
+        np.asarray(idx),
+        np.asarray(w),
+        tuple(np.asarray(r) for r in rows),
+        np.asarray(model.front_masks),
+        np.asarray(model.back_masks),
+        ne,
+        model.closed,
+        model.width,
+        np.asarray(scale),
+        np.asarray(model.valid[ne:]),
+    )
+    return _kernel_finish(model, eyes, sums + jnp.asarray(point), names)
 
 
 @eqx.filter_jit

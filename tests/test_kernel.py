@@ -1,0 +1,103 @@
+"""The fused numba CPU kernel of the soft sweep (`vpq_jax._kernel`) against the JAX sweep.
+
+Reference: the JAX functions of the same model built in float64 (`SoftModel.sweep`,
+backend="jax"), an independent evaluation of the same formula (the kernel has its own loops,
+its own log and exp from float bits and polynomials); they agree to float32 rounding.
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import trimesh
+
+import vpq_jax as vq
+from vpq_jax._soft import SOFT_MEASURES, SoftModel
+
+pytest.importorskip("numba")
+
+
+def _open_sphere():
+    # an icosphere with a cap cut away: open, both sides of faces seen through the hole
+    m = trimesh.creation.icosphere(3)
+    keep = m.triangles_center[:, 2] < 0.6
+    return trimesh.Trimesh(m.vertices, m.faces[keep], process=False)
+
+
+def _torus():
+    return trimesh.creation.torus(1.0, 0.35, major_sections=64, minor_sections=32)
+
+
+def _mixed():
+    # big box faces (exact form under "auto") and a fine sphere (point form), occluding
+    box = trimesh.creation.box((1.0, 1.0, 1.0))
+    ball = trimesh.creation.icosphere(4, radius=0.4)
+    ball.apply_translation([0.0, 0.0, 0.9])
+    return trimesh.util.concatenate([box, ball])
+
+
+CASES = {
+    "torus, closed, point form": (_torus, "point", 0.02),
+    "open sphere, point form": (_open_sphere, "point", 0.02),
+    "box and ball, auto form": (_mixed, "auto", 0.02),
+    "torus, width 0": (_torus, "point", 0.0),
+}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_kernel_sweep_matches_float64_jax_sweep(case):
+    make, form, width = CASES[case]
+    mesh = vq.load_mesh(make())
+    opts = dict(samples=162, points=6000, form=form, width=width)
+    model = SoftModel.build(mesh, **opts)
+    ref_model = SoftModel.build(mesh, dtype=jnp.float64, **opts)
+    assert model._kernel_unusable(jnp.zeros((1, 3), jnp.float32)) is None
+    assert model.num_faces - model.n_exact > 0  # the kernel has faces to sum
+    if form == "auto":
+        assert model.n_exact > 0  # and the JAX part too
+    assert model.closed == (case != "open sphere, point form")
+    rng = np.random.default_rng(5)
+    dirs = rng.normal(size=(96, 3))
+    dist = (1.6 + 3.0 * rng.random((96, 1))) * mesh.radius
+    eyes = mesh.center + dist * dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
+    got = model.sweep(jnp.asarray(eyes, jnp.float32), backend="kernel")
+    ref = ref_model.sweep(jnp.asarray(eyes, jnp.float64), backend="jax")
+    for name in SOFT_MEASURES:
+        g, r = np.asarray(got[name], np.float64), np.asarray(ref[name])
+        assert g.dtype == np.float64 and np.all(np.isfinite(g))
+        # entropy ~1..8, KL ~0.1..3, heuristic ~0.5..1.5: float32 sums over ~1e4 faces
+        np.testing.assert_allclose(g, r, rtol=2e-5, atol=2e-5 * np.abs(r).max(), err_msg=name)
+
+
+def test_auto_backend_falls_back_to_jax_when_traced():
+    mesh = vq.load_mesh(_torus())
+    model = SoftModel.build(mesh, samples=162, points=4000)
+    eyes = jnp.asarray(vq.viewpoints(mesh, vq.sphere_points(32)), jnp.float32)
+    reasons = []
+
+    def traced(e):
+        reasons.append(model._kernel_unusable(e))
+        return model.sweep(e, names=("kl",))["kl"]
+
+    inside = jax.jit(traced)(eyes)
+    assert "traced" in reasons[0]
+    outside = model.sweep(eyes, names=("kl",))["kl"]  # the kernel
+    np.testing.assert_allclose(np.asarray(inside), np.asarray(outside), rtol=1e-5)
+
+
+def test_kernel_backend_errors_name_the_reason():
+    mesh = vq.load_mesh(_torus())
+    eyes = jnp.asarray(vq.viewpoints(mesh, vq.sphere_points(8)), jnp.float32)
+    model = SoftModel.build(mesh, samples=162, points=2000)
+    with pytest.raises(ValueError, match="unknown sweep backend 'numba'"):
+        model.sweep(eyes, backend="numba")
+    k4 = SoftModel.build(mesh, samples=162, points=2000, k=4)
+    with pytest.raises(ValueError, match=r"k = 4 sample views \(the kernel does 6\)"):
+        k4.sweep(eyes, backend="kernel")
+    f64 = SoftModel.build(mesh, samples=162, points=2000, dtype=jnp.float64)
+    with pytest.raises(ValueError, match="the model is float64"):
+        f64.sweep(jnp.asarray(eyes, jnp.float64), backend="kernel")
+    # auto takes JAX for those, with the same values as an explicit backend="jax"
+    np.testing.assert_array_equal(
+        np.asarray(k4.sweep(eyes)["kl"]), np.asarray(k4.sweep(eyes, backend="jax")["kl"])
+    )

@@ -91,6 +91,8 @@ def test_kernel_backend_errors_name_the_reason():
     model = SoftModel.build(mesh, samples=162, points=2000)
     with pytest.raises(ValueError, match="unknown sweep backend 'numba'"):
         model.sweep(eyes, backend="numba")
+    with pytest.raises(ValueError, match="eyes contain NaN or inf: 1 values"):
+        model.sweep(eyes.at[3, 1].set(jnp.nan))
     k4 = SoftModel.build(mesh, samples=162, points=2000, k=4)
     with pytest.raises(ValueError, match=r"k = 4 sample views \(the kernel does 6\)"):
         k4.sweep(eyes, backend="kernel")

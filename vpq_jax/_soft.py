@@ -350,6 +350,8 @@ class SoftModel(eqx.Module):
         eyes = jnp.asarray(eyes, self.center.dtype)
         if eyes.ndim != 2 or eyes.shape[1] != 3:
             raise ValueError(f"eyes must have shape (views, 3), got {eyes.shape}")
+        if not isinstance(eyes, jax.core.Tracer) and not bool(jnp.isfinite(eyes).all()):
+            raise ValueError(f"eyes contain NaN or inf: {int((~jnp.isfinite(eyes)).sum())} values")
         names = tuple(names)
         _check_names(names)
         if backend not in SWEEP_BACKENDS:

@@ -29,25 +29,33 @@ def _torus():
 
 
 def _mixed():
-    # big box faces (exact form under "auto") and a fine sphere (point form), occluding
+    # big box faces (exact form under "auto") and a fine sphere (point form), occluding,
+    # plus two degenerate faces (zero area: no solid angle, not counted by the heuristic)
     box = trimesh.creation.box((1.0, 1.0, 1.0))
     ball = trimesh.creation.icosphere(4, radius=0.4)
     ball.apply_translation([0.0, 0.0, 0.9])
-    return trimesh.util.concatenate([box, ball])
+    m = trimesh.util.concatenate([box, ball])
+    faces = np.vstack([m.faces, [[20, 20, 21], [30, 31, 31]]])
+    return trimesh.Trimesh(m.vertices, faces, process=False)
 
 
-CASES = {
-    "torus, closed, point form": (_torus, "point", 0.02),
-    "open sphere, point form": (_open_sphere, "point", 0.02),
-    "box and ball, auto form": (_mixed, "auto", 0.02),
-    "torus, width 0": (_torus, "point", 0.0),
+CASES = {  # mesh, form, width, closed (closed meshes skip back sides)
+    "torus, closed, point form": (_torus, "point", 0.02, True),
+    "open sphere, point form": (_open_sphere, "point", 0.02, False),
+    # the degenerate faces' edges make the box and ball count as open
+    "box and ball, auto form": (_mixed, "auto", 0.02, False),
+    "torus, width 0": (_torus, "point", 0.0, True),
 }
 
 
 @pytest.mark.parametrize("case", list(CASES))
 def test_kernel_sweep_matches_float64_jax_sweep(case):
-    make, form, width = CASES[case]
-    mesh = vq.load_mesh(make())
+    make, form, width, closed = CASES[case]
+    if case.startswith("box and ball"):
+        with pytest.warns(vq.DegenerateFacesWarning, match="2"):
+            mesh = vq.load_mesh(make())
+    else:
+        mesh = vq.load_mesh(make())
     opts = dict(samples=162, points=6000, form=form, width=width)
     model = SoftModel.build(mesh, **opts)
     ref_model = SoftModel.build(mesh, dtype=jnp.float64, **opts)
@@ -55,7 +63,7 @@ def test_kernel_sweep_matches_float64_jax_sweep(case):
     assert model.num_faces - model.n_exact > 0  # the kernel has faces to sum
     if form == "auto":
         assert model.n_exact > 0  # and the JAX part too
-    assert model.closed == (case != "open sphere, point form")
+    assert model.closed == closed
     rng = np.random.default_rng(5)
     dirs = rng.normal(size=(96, 3))
     dist = (1.6 + 3.0 * rng.random((96, 1))) * mesh.radius

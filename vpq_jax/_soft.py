@@ -300,8 +300,8 @@ class SoftModel(eqx.Module):
         s2 = sum(((a * self.log_q[cols]).sum() for a, cols in pairs), zero)
         s3 = zero
         if heuristic:
-            k, _ = self._pixel_scale(eye)
-            s3 = sum((((1.0 - jnp.exp(-a * k)) * self.valid[c]).sum() for a, c in pairs), zero)
+            px, _ = self._pixel_scale(eye)
+            s3 = sum((((1.0 - jnp.exp(-a * px)) * self.valid[c]).sum() for a, c in pairs), zero)
         return jnp.stack([s0, s1, s2, s3])
 
     def _finish(
@@ -342,7 +342,7 @@ class SoftModel(eqx.Module):
 
         backend: "jax" runs the jitted JAX functions (`jax.lax.map` over batches of
         ``batch_size`` views; any device and dtype); "kernel" sums the point-form faces in
-        the fused numba CPU kernel of `vpq_jax._kernel` (the same formula, ~2-3x faster on
+        the fused numba CPU kernel of `vpq_jax._kernel` (the same formula, ~2x faster on
         CPU, forward only) and the rest in JAX; "auto" (default) takes the kernel wherever
         it applies (arrays on CPU, float32, k = 6, numba importable, eyes not traced) and
         JAX otherwise. The two agree to float32 rounding (tests/test_kernel.py).
@@ -356,12 +356,14 @@ class SoftModel(eqx.Module):
         _check_names(names)
         if backend not in SWEEP_BACKENDS:
             raise ValueError(f"unknown sweep backend {backend!r}: use one of {SWEEP_BACKENDS}")
-        reason = self._kernel_unusable(eyes) if backend != "jax" else "not asked for"
-        if backend == "kernel" and reason is not None:
-            raise ValueError(f"backend='kernel' cannot be used here: {reason}")
-        if reason is not None:
+        if backend == "jax":
             return _sweep(self, eyes, int(batch_size), names)
-        return _kernel_sweep(self, eyes, int(batch_size), names)
+        reason = self._kernel_unusable(eyes)
+        if reason is None:
+            return _kernel_sweep(self, eyes, int(batch_size), names)
+        if backend == "kernel":
+            raise ValueError(f"backend='kernel' cannot be used here: {reason}")
+        return _sweep(self, eyes, int(batch_size), names)
 
     def _kernel_unusable(self, eyes: Array) -> str | None:
         """Why the CPU kernel cannot run this sweep, or None if it can."""

@@ -6,18 +6,35 @@ import numpy as np
 
 f32 = np.float32
 LN2, LOG2E, SQRT2 = f32(np.log(2.0)), f32(1.0 / np.log(2.0)), f32(np.sqrt(2.0))
+# log m = 2 atanh(s) = 2 s (1 + s^2 / 3 + s^4 / 5 + ...)
+C3, C5, C7, C9 = f32(1 / 3), f32(1 / 5), f32(1 / 7), f32(1 / 9)
 # (2^f - 1) / f on |f| <= 1/2: Taylor coefficients ln2^j / j!, j = 1..7 (truncation
 # < 1e-9 relative)
 Q2 = tuple(f32(np.log(2.0) ** j / np.prod(np.arange(1, j + 1))) for j in range(1, 8))
 
 
 # error_model="numpy": no zero-division checks (they stop the loops vectorising)
+@nb.njit(fastmath=True, error_model="numpy", cache=True, nogil=True, inline="always")
+def _point_form(e0, e1, e2, rows, inv_width, i):
+    """(N.(e - c), smoothed |omega|) of face ``i``: `_solid_angle.signed_solid_angles`'s
+    point form A cos / d^2 = N.(e - c) / (2 d^3), smoothed by `smooth_abs` as
+    |omega| u (2 - u), u = min(|omega| d^2 / (A width), 1)."""
+    nx, ny, nz, cx, cy, cz, inn, _ = rows
+    c0, c1, c2 = e0 - cx[i], e1 - cy[i], e2 - cz[i]
+    num = nx[i] * c0 + ny[i] * c1 + nz[i] * c2  # < 0: the eye sees the back side
+    d2 = c0 * c0 + c1 * c1 + c2 * c2
+    r = f32(1.0) / np.sqrt(d2)
+    om = abs(f32(0.5) * num * (r * r * r))
+    u = min(om * (d2 * inn[i] * inv_width), f32(1.0))
+    return num, om * u * (f32(2.0) - u)
+
+
 @nb.njit(fastmath=True, error_model="numpy", cache=True, nogil=True)
 def _view(e, idx, w, rows, front, back, col0, closed, inv_width, scale, valid, bufs, out):
     """The sums (s0, s1, s2, s3) of one eye ``e`` into ``out`` (`_kernel.point_sums`)."""
-    nx, ny, nz, cx, cy, cz, inn, lq = rows
+    lq = rows[7]
     a_f, a_i, m_f, m_i, k_f, k_i = bufs  # float32 buffers and their int32 views
-    n = nx.shape[0]
+    n = lq.shape[0]
     e0, e1, e2 = e[0], e[1], e[2]
     f0, f1, f2 = front[idx[0]][col0:], front[idx[1]][col0:], front[idx[2]][col0:]
     f3, f4, f5 = front[idx[3]][col0:], front[idx[4]][col0:], front[idx[5]][col0:]
@@ -25,16 +42,11 @@ def _view(e, idx, w, rows, front, back, col0, closed, inv_width, scale, valid, b
     one, two, half, tiny = f32(1.0), f32(2.0), f32(0.5), f32(1e-30)
     s0 = f32(0.0)
     s2 = f32(0.0)
-    if closed:
+    if closed:  # back sides are hidden
         for i in range(n):
-            c0, c1, c2 = e0 - cx[i], e1 - cy[i], e2 - cz[i]
-            num = nx[i] * c0 + ny[i] * c1 + nz[i] * c2  # N.(e - c), < 0: back side
-            d2 = c0 * c0 + c1 * c1 + c2 * c2
-            r = one / np.sqrt(d2)
-            om = max(half * num * (r * r * r), f32(0.0))  # back sides are hidden
-            u = min(om * (d2 * inn[i] * inv_width), one)  # smooth_abs: |x| u (2 - u)
+            num, mag = _point_form(e0, e1, e2, rows, inv_width, i)
             vis = w0 * f0[i] + w1 * f1[i] + w2 * f2[i] + w3 * f3[i] + w4 * f4[i] + w5 * f5[i]
-            a = om * u * (two - u) * vis
+            a = mag * vis * f32(num >= 0)
             a_f[i] = max(a, tiny)
             s0 += a
             s2 += a * lq[i]
@@ -42,15 +54,10 @@ def _view(e, idx, w, rows, front, back, col0, closed, inv_width, scale, valid, b
         b0, b1, b2 = back[idx[0]][col0:], back[idx[1]][col0:], back[idx[2]][col0:]
         b3, b4, b5 = back[idx[3]][col0:], back[idx[4]][col0:], back[idx[5]][col0:]
         for i in range(n):
-            c0, c1, c2 = e0 - cx[i], e1 - cy[i], e2 - cz[i]
-            num = nx[i] * c0 + ny[i] * c1 + nz[i] * c2
-            d2 = c0 * c0 + c1 * c1 + c2 * c2
-            r = one / np.sqrt(d2)
-            om = abs(half * num * (r * r * r))
-            u = min(om * (d2 * inn[i] * inv_width), one)
+            num, mag = _point_form(e0, e1, e2, rows, inv_width, i)
             vf = w0 * f0[i] + w1 * f1[i] + w2 * f2[i] + w3 * f3[i] + w4 * f4[i] + w5 * f5[i]
             vb = w0 * b0[i] + w1 * b1[i] + w2 * b2[i] + w3 * b3[i] + w4 * b4[i] + w5 * b5[i]
-            a = om * u * (two - u) * (vb if num < 0 else vf)
+            a = mag * (vb if num < 0 else vf)
             a_f[i] = max(a, tiny)
             s0 += a
             s2 += a * lq[i]
@@ -70,8 +77,7 @@ def _view(e, idx, w, rows, front, back, col0, closed, inv_width, scale, valid, b
         k += big
         s = (m - one) / (m + one)
         z = s * s
-        c3, c5, c7, c9 = f32(1 / 3), f32(1 / 5), f32(1 / 7), f32(1 / 9)
-        lm = two * s * (one + z * (c3 + z * (c5 + z * (c7 + z * c9))))
+        lm = two * s * (one + z * (C3 + z * (C5 + z * (C7 + z * C9))))
         a = a_f[i]
         s1 += a * (k * LN2 + lm)
     out[0], out[1], out[2] = s0, s1, s2

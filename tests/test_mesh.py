@@ -221,24 +221,22 @@ def test_garbage_that_reads_as_empty_mesh(tmp_path):
         vpq_jax.load_mesh(path)
 
 
-def test_text_file_with_no_geometry(tmp_path):
-    path = tmp_path / "words.obj"
-    path.write_text("this is not a mesh\n")
-    with pytest.raises(MeshError, match="zero faces"):
-        vpq_jax.load_mesh(path)
-
-
-def test_unsupported_extension(tmp_path):
-    path = tmp_path / "mesh.foo"
-    path.write_text("1 2 3\n")
-    with pytest.raises(MeshError, match="cannot read mesh file.*not supported"):
-        vpq_jax.load_mesh(path)
-
-
-def test_obj_face_index_out_of_range(tmp_path):
-    path = tmp_path / "bad.obj"
-    path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 99\n")
-    with pytest.raises(MeshError, match="cannot read mesh file"):
+@pytest.mark.parametrize(
+    "name, text, match",
+    [
+        ("words.obj", "this is not a mesh\n", "zero faces"),  # text with no geometry
+        ("mesh.foo", "1 2 3\n", "cannot read mesh file.*not supported"),  # unknown extension
+        (  # an OBJ face index past the vertices
+            "bad.obj",
+            "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 99\n",
+            "cannot read mesh file",
+        ),
+    ],
+)
+def test_bad_text_file(tmp_path, name, text, match):
+    path = tmp_path / name
+    path.write_text(text)
+    with pytest.raises(MeshError, match=match):
         vpq_jax.load_mesh(path)
 
 

@@ -230,9 +230,11 @@ def verify(
         raise ValueError(f"model has {model.num_faces} faces but the mesh has {mesh.num_faces}")
     if resolution is None:
         resolution = default_resolution(mesh.num_faces)
-    if isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer)):
-        raise ValueError(f"resolution must be a positive integer, got {resolution!r}")
-    if resolution < 1:
+    if (
+        isinstance(resolution, bool)
+        or not isinstance(resolution, (int, np.integer))
+        or resolution < 1
+    ):
         raise ValueError(f"resolution must be a positive integer, got {resolution!r}")
     dirs = sphere_points(views, kind)
     eyes = viewpoints(mesh, dirs, distance_factor)

@@ -111,3 +111,50 @@ def test_kernel_backend_errors_name_the_reason():
     np.testing.assert_array_equal(
         np.asarray(k4.sweep(eyes)["kl"]), np.asarray(k4.sweep(eyes, backend="jax")["kl"])
     )
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_kernel_measures_and_derivatives_match_float64_jax(case):
+    """`SoftModel.kernel_measures` (the point-form sums by a callback into the kernel, with
+    its analytic derivatives by the eye and the interpolation weights as a custom JVP)
+    against the JAX measures of the float64 model: values, forward-mode Jacobians and
+    reverse-mode gradients, under jit and vmap."""
+    import equinox as eqx
+
+    from vpq_jax import _kernel_jax
+
+    make, form, width, closed = CASES[case]
+    with __import__("warnings").catch_warnings():
+        __import__("warnings").simplefilter("ignore", vq.DegenerateFacesWarning)
+        mesh = vq.load_mesh(make())
+    opts = dict(samples=162, points=6000, form=form, width=width)
+    model = SoftModel.build(mesh, **opts)
+    ref_model = SoftModel.build(mesh, dtype=jnp.float64, **opts)
+    token = _kernel_jax.register(model)
+    names = ("entropy", "entropy_background", "kl")
+    coef = (0.3, 0.2, 1.0)
+
+    def f_kernel(e, m):
+        v = m.kernel_measures(e, token, names)
+        return sum(c * v[n] for c, n in zip(coef, names, strict=True))
+
+    def f_jax(e, m):
+        v = m.measures(e, names)
+        return sum(c * v[n] for c, n in zip(coef, names, strict=True))
+
+    rng = np.random.default_rng(7)
+    dirs = rng.normal(size=(12, 3))
+    dist = (1.8 + 2.5 * rng.random((12, 1))) * mesh.radius
+    eyes = mesh.center + dist * dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
+    e32, e64 = jnp.asarray(eyes, jnp.float32), jnp.asarray(eyes, jnp.float64)
+    val = eqx.filter_jit(jax.vmap(f_kernel, in_axes=(0, None)))(e32, model)
+    ref = jax.vmap(f_jax, in_axes=(0, None))(e64, ref_model)
+    np.testing.assert_allclose(np.asarray(val), np.asarray(ref), rtol=3e-5, atol=1e-5)
+    jac = eqx.filter_jit(jax.vmap(jax.jacfwd(f_kernel), in_axes=(0, None)))(e32, model)
+    grad = eqx.filter_jit(jax.vmap(jax.grad(f_kernel), in_axes=(0, None)))(e32, model)
+    ref_g = np.asarray(jax.vmap(jax.grad(f_jax), in_axes=(0, None))(e64, ref_model))
+    scale = np.abs(ref_g).max()
+    np.testing.assert_allclose(np.asarray(jac), ref_g, atol=2e-4 * scale)
+    np.testing.assert_allclose(np.asarray(grad), ref_g, atol=2e-4 * scale)
+    with pytest.raises(ValueError, match="does not compute the heuristic"):
+        model.kernel_measures(e32[0], token, ("heuristic",))

@@ -81,3 +81,44 @@ def point_sums(
         numba.get_num_threads(),
     )
     return out
+
+
+GRAD_SIZE = 3 + 9 + 18  # `_kernel_numba.GRAD_SIZE`, without importing numba
+
+
+def point_sums_grad(
+    eyes: Float[np.ndarray, "views 3"],
+    idx: Int[np.ndarray, "views k"],
+    w: Float[np.ndarray, "views k"],
+    rows: tuple[np.ndarray, ...],
+    front: UInt8[np.ndarray, "samples all_faces"],
+    back: UInt8[np.ndarray, "samples all_faces"],
+    col0: int,
+    closed: bool,
+    width: float,
+) -> Float[np.ndarray, "views 30"]:
+    """(s0, s1, s2) per view over the point-form faces and their derivatives: 3 sums,
+    d s_k / d e (3 x 3, row-major) and d s_k / d w_j (3 x 6). Arguments as `point_sums`."""
+    if idx.shape[1] != 6:
+        raise ValueError(f"the CPU kernel interpolates k = 6 sample views, got k = {idx.shape[1]}")
+    import numba
+
+    from . import _kernel_numba
+
+    f32 = np.float32
+    out = np.zeros((len(eyes), GRAD_SIZE), f32)
+    inv_width = f32(1e30) if width == 0 else f32(1.0 / width)
+    _kernel_numba.views_grad(
+        np.ascontiguousarray(eyes, f32),
+        np.ascontiguousarray(idx, np.int64),
+        np.ascontiguousarray(w, f32),
+        tuple(np.ascontiguousarray(r, f32) for r in rows),
+        np.ascontiguousarray(front),
+        np.ascontiguousarray(front if closed else back),
+        int(col0),
+        bool(closed),
+        inv_width,
+        out,
+        numba.get_num_threads(),
+    )
+    return out

@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int, UInt8
 
-from . import _kernel
+from . import _kernel, _kernel_jax
 from ._measures import plogq
 from ._mesh import Mesh
 from ._occlusion import LEVELS, MaskBuilder, is_closed, sample_points, side_masks
@@ -65,7 +65,9 @@ class SoftModel(eqx.Module):
     form: str = eqx.field(static=True)
     width: float = eqx.field(static=True)
     resolution: int = eqx.field(static=True)
-    build_seconds: float = eqx.field(static=True)
+    # an array, not a static field: a static float would differ between two builds of the
+    # same mesh and make every jitted function that takes the model recompile
+    build_seconds: Float[Array, ""]
 
     @staticmethod
     def build(
@@ -155,7 +157,7 @@ class SoftModel(eqx.Module):
             form=form,
             width=float(width),
             resolution=int(resolution),
-            build_seconds=time.perf_counter() - t0,
+            build_seconds=jnp.asarray(time.perf_counter() - t0, jnp.float32),
         )
 
     def _magnitude(self, omega: Array, inv_scale: Array) -> Array:
@@ -272,6 +274,23 @@ class SoftModel(eqx.Module):
         _check_names(names)
         groups = self._groups()
         sums = self._sums(eye, self._parts(eye, groups=groups), groups, "heuristic" in names)
+        return self._finish(eye, sums, names)
+
+    def kernel_measures(
+        self, eye: Float[Array, "3"], token: Array, names: tuple[str, ...] = ("entropy", "kl")
+    ) -> dict[str, Float[Array, ""]]:
+        """`measures` with the point-form faces summed by the CPU kernel through a callback
+        with analytic derivatives (`_kernel_jax`; ``token = _kernel_jax.register(model)``,
+        taken outside jit): jit, vmap, grad and forward mode work, on CPU in float32 with
+        k = 6 only (see `_kernel_unusable`); no heuristic."""
+        if "heuristic" in names:
+            raise ValueError("kernel_measures does not compute the heuristic; use measures")
+        _check_names(names)
+        groups = self._groups()[:1]
+        idx, w = self._weights(eye)
+        sums = self._sums(eye, self._parts(eye, groups=groups), groups, False)
+        point = _kernel_jax.point_sums(self, token, self.local(eye), idx, w)
+        sums = sums + jnp.concatenate([point, jnp.zeros((1,), point.dtype)])
         return self._finish(eye, sums, names)
 
     def _pixel_scale(self, eye: Float[Array, "3"]) -> tuple[Array, Array]:

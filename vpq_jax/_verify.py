@@ -245,7 +245,7 @@ def verify(
         model = SoftModel.build(mesh, **{**options, **model_options})
         build_s = time.perf_counter() - t0
     else:
-        build_s = model.build_seconds
+        build_s = float(model.build_seconds)
     soft_eyes = jnp.asarray(eyes, model.center.dtype)
     t0 = time.perf_counter()
     jax.block_until_ready(model.sweep(soft_eyes))

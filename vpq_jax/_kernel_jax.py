@@ -1,0 +1,116 @@
+"""The CPU kernel's sums over point-form faces inside jitted JAX code, with derivatives.
+
+`point_sums(model, e, idx, w)` returns (s0, s1, s2) of the point-form faces (see
+`vpq_jax._kernel`) as a `jax.pure_callback` into the numba kernel, and its custom JVP uses
+the kernel's analytic derivatives by the eye and by the k interpolation weights: so
+`grad`, `jacfwd`, `linearize` and `vmap` (one callback for the whole batch) all work on
+CPU without XLA compiling, or running, the per-face program of the point form. It serves
+the gradient search (`_best_view`), where XLA's version of that program dominated both the
+compile time and each step; float32, k = 6, arrays on the CPU (`SoftModel._kernel_unusable`
+says when it cannot be used).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float, Int
+
+from . import _kernel
+
+# Host views of the models' arrays, by token. Passing the masks through the callback
+# would copy them on every call (90 ms for lucy's 130 MB); `np.asarray` of a CPU array is a
+# view, so the callback reads them from here instead and only a token travels.
+_HOST: dict[int, tuple] = {}
+_TOKENS: dict[tuple[int, ...], int] = {}
+_MAX_MODELS = 8
+
+
+def register(model) -> np.ndarray:
+    """A token (int32 scalar) naming ``model``'s host arrays for the callback."""
+    t, ne = model.point_faces, model.n_exact
+    arrays = (
+        t.n[0],
+        t.n[1],
+        t.n[2],
+        t.c[0],
+        t.c[1],
+        t.c[2],
+        t.inv_nn,
+        model.log_q[ne:],
+        model.front_masks,
+        model.back_masks,
+    )
+    key = (
+        id(t.n),
+        id(t.c),
+        id(t.inv_nn),
+        id(model.log_q),
+        id(model.front_masks),
+        id(model.back_masks),
+    )
+    if key not in _TOKENS:
+        if len(_HOST) >= _MAX_MODELS:
+            old = next(iter(_TOKENS))
+            del _HOST[_TOKENS.pop(old)]
+        token = max(_HOST, default=0) + 1
+        host = tuple(np.asarray(a) for a in arrays)
+        # keep the model's arrays alive with their views, so that the ids stay unique
+        _HOST[token] = (
+            host,
+            (t.n, t.c, t.inv_nn, model.log_q, model.front_masks, model.back_masks),
+        )
+        _TOKENS[key] = token
+    return np.int32(_TOKENS[key])
+
+
+def _host(closed: bool, width: float, col0: int, token, e, idx, w) -> np.ndarray:
+    """The callback; any leading batch axes on e, idx and w (``vmap_method=
+    "expand_dims"``; the token comes with size-1 leading axes)."""
+    arrays = _HOST[int(np.asarray(token).reshape(-1)[0])][0]
+    e = np.asarray(e)
+    batch = e.shape[:-1]
+    out = _kernel.point_sums_grad(
+        e.reshape(-1, 3),
+        np.asarray(idx).reshape(-1, 6),
+        np.asarray(w).reshape(-1, 6),
+        arrays[:8],
+        arrays[8],
+        arrays[9],
+        col0,
+        closed,
+        width,
+    )
+    return out.reshape(*batch, _kernel.GRAD_SIZE)
+
+
+def _call(static: tuple, token, e: Array, idx: Array, w: Array) -> Float[Array, "30"]:
+    host = functools.partial(_host, *static)
+    shape = jax.ShapeDtypeStruct((_kernel.GRAD_SIZE,), jnp.float32)
+    return jax.pure_callback(host, shape, token, e, idx, w, vmap_method="expand_dims")
+
+
+# static = (closed, width, first point-form column): hashable, so a nondiff argument
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
+def _sums(static: tuple, token, e: Array, idx: Array, w: Array) -> Array:
+    return _call(static, token, e, idx, w)[:3]
+
+
+@_sums.defjvp
+def _sums_jvp(static, primals, tangents):
+    token, e, idx, w = primals
+    _, de, _, dw = tangents
+    out = _call(static, token, e, idx, w)
+    je = out[3:12].reshape(3, 3)
+    jw = out[12:30].reshape(3, 6)
+    return out[:3], je @ de + jw @ dw
+
+
+def point_sums(model, token, e: Float[Array, "3"], idx: Int[Array, "6"], w: Float[Array, "6"]):
+    """(s0, s1, s2) over the point-form faces of ``model`` (``token`` from `register`) at
+    the normalised eye ``e`` with the sample views ``idx`` and weights ``w`` of
+    `SoftModel._weights`; differentiable in ``e`` and ``w``."""
+    return _sums((model.closed, model.width, model.n_exact), token, e, idx, w)

@@ -37,6 +37,11 @@ _EXPORTS = {
     "VerifyReport": "_verify",
     "verify": "_verify",
     "demo_mesh": "_demo",
+    "enable_compilation_cache": "_cache",
+    "BestView": "_best_view",
+    "best_view": "_best_view",
+    "Selection": "_select",
+    "select_views": "_select",
 }
 
 __all__ = sorted(_EXPORTS)
@@ -55,6 +60,8 @@ def __dir__() -> list[str]:
 
 
 if TYPE_CHECKING:  # explicit re-exports for type checkers and IDEs
+    from ._best_view import BestView as BestView, best_view as best_view
+    from ._cache import enable_compilation_cache as enable_compilation_cache
     from ._camera import Camera as Camera, make_camera as make_camera
     from ._demo import demo_mesh as demo_mesh
     from ._errors import (
@@ -78,6 +85,7 @@ if TYPE_CHECKING:  # explicit re-exports for type checkers and IDEs
         vmi as vmi,
     )
     from ._mesh import Mesh as Mesh, load_mesh as load_mesh
+    from ._select import Selection as Selection, select_views as select_views
     from ._soft import SoftModel as SoftModel
     from ._sweep import (
         MAXIMISE as MAXIMISE,

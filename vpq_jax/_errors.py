@@ -19,3 +19,13 @@ class EmptyViewError(VPQError):
 
 class DegenerateFacesWarning(UserWarning):
     """Some faces have zero area; they are kept (indices stable) with zero weight."""
+
+
+def check_int(name: str, value: object, low: int) -> int:
+    """``value`` as an int if it is an integer >= ``low`` (bools are not); `VPQError`
+    naming ``name`` otherwise."""
+    import numpy as np
+
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+        raise VPQError(f"{name} must be an integer >= {low}, got {value!r}")
+    return int(value)

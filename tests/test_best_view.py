@@ -1,0 +1,214 @@
+"""best_view: known optima of tiny meshes, multi-start, invariance, solvers, bad arguments.
+
+Reference values:
+- cube (2 triangles per face), far camera: a corner view sees three faces at equal
+  projected areas, so p = 1/6 on six triangles of q = 1/12: KL = log 2, the minimum
+  (KL >= -log(visible area fraction) = log 2), and H = log 6, the maximum (six triangles
+  at most are visible).
+- sphere (unit radius, eye at distance D): a surface element at polar angle theta from
+  the sub-eye point subtends dOmega = (D cos(theta) - 1) / r^3 dA, r^2 = D^2 + 1 -
+  2 D cos(theta), over the cap cos(theta) > 1/D; q = 1 / (4 pi). `_sphere_kl` integrates
+  KL(D) by quadrature (the same from every direction; log 4 - 1/2 as D -> infinity). It
+  falls with D (a nearer eye sees a smaller cap).
+- two boxes in a row, and the heuristic: the best of an exhaustive exact sweep (an
+  independent computation: the item buffer at every sample view).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import optimistix as optx
+import pytest
+import trimesh
+
+import vpq_jax as vq
+from vpq_jax import _best_view, _minimise
+
+FAR = 20.0  # bounding radii: perspective effects ~1/FAR^2
+
+
+@pytest.fixture(scope="module")
+def cube():
+    mesh = vq.load_mesh(trimesh.creation.box())
+    return mesh, vq.SoftModel.build(mesh)
+
+
+@pytest.fixture(scope="module")
+def two_boxes():
+    a = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
+    b = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
+    b.apply_translation((1.6, 0.0, 0.0))
+    mesh = vq.load_mesh(trimesh.util.concatenate([a, b]), name="two_boxes")
+    return mesh, vq.SoftModel.build(mesh)
+
+
+def _sphere_kl(d: float) -> float:
+    """KL of a unit sphere seen from distance ``d`` (see the module docstring)."""
+    from scipy.integrate import quad
+
+    def w(mu):
+        return (d * mu - 1.0) / (d * d + 1.0 - 2.0 * d * mu) ** 1.5
+
+    z = 2.0 * np.pi * quad(w, 1.0 / d, 1.0)[0]
+    return quad(
+        lambda mu: 2 * np.pi * w(mu) / z * np.log(4 * np.pi * w(mu) / z), 1.0 / d, 1.0, limit=200
+    )[0]
+
+
+def _corner_angle(direction: np.ndarray) -> float:
+    """Degrees between ``direction`` and the nearest cube corner direction."""
+    cos = np.abs(direction).sum() / np.sqrt(3.0)
+    return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+
+
+@pytest.mark.parametrize(("measure", "reference"), [("kl", np.log(2.0)), ("entropy", np.log(6.0))])
+def test_cube_far_camera_optimum(cube, measure, reference) -> None:
+    mesh, model = cube
+    res = vq.best_view(mesh, measure, model=model, distance=FAR)
+    assert _corner_angle(res.direction) < 2.0
+    assert res.exact_value == pytest.approx(reference, rel=5e-3)
+    assert res.value == pytest.approx(reference, rel=2e-2)  # the soft model there
+    assert res.distance == pytest.approx(FAR)
+    np.testing.assert_allclose(np.linalg.norm(res.eye - mesh.center), FAR * mesh.radius, rtol=1e-6)
+
+
+def test_sphere_kl_and_free_distance() -> None:
+    mesh = vq.load_mesh(trimesh.creation.icosphere(subdivisions=3))
+    model = vq.SoftModel.build(mesh)
+    assert _sphere_kl(1e4) == pytest.approx(np.log(4.0) - 0.5, rel=1e-3)  # far limit
+    fixed = vq.best_view(mesh, "kl", model=model, starts=4)
+    assert fixed.exact_value == pytest.approx(_sphere_kl(3.0), rel=5e-3)
+    free = vq.best_view(mesh, "kl", model=model, distance=(1.5, 6.0), starts=4)
+    assert 5.5 < free.distance <= 6.0 + 1e-6  # KL falls with distance: the far bound
+    assert free.exact_value == pytest.approx(_sphere_kl(free.distance), rel=5e-3)
+    assert free.exact_value < fixed.exact_value - 0.1
+
+
+def test_edge_on_local_minimum_needs_multistart(cube) -> None:
+    """From an edge-on view of the cube a single BFGS run stops there, reporting success;
+    the multi-start search reaches a corner (KL about log 2 against log 3 edge-on)."""
+    mesh, model = cube
+    names, coef = _best_view._program("kl", 1.0)
+    edge = np.array([[1.0, 1.0, 0.0]]) / np.sqrt(2.0)
+    y0 = _minimise.initial(edge.astype(np.float32), False)
+    bounds = np.array([3.0, 3.0], np.float32)
+    traces, ends, _ = _best_view._search(
+        model, y0, bounds, coef.astype(np.float32), _minimise.default_solver(), names, 100
+    )
+    end = np.asarray(ends[0], np.float64) - mesh.center
+    assert _minimise.status_names(traces.result) == ["successful"]
+    assert _corner_angle(end / np.linalg.norm(end)) > 30.0  # stuck edge-on
+    res = vq.best_view(mesh, "kl", model=model)
+    assert _corner_angle(res.direction) < 3.0
+    edge_kl = vq.view_measures(mesh, vq.exact_view(mesh, mesh.center + 3 * mesh.radius * edge[0]))
+    assert res.exact_value < edge_kl["kl"] - 0.3
+
+
+def test_result_records_the_search(two_boxes) -> None:
+    mesh, model = two_boxes
+    res = vq.best_view(mesh, "kl", model=model, starts=6)
+    assert len(res.statuses) == 6 and res.trace.shape[0] == 6
+    np.testing.assert_allclose(res.trace[:, 0], res.start_eyes, atol=1e-4 * mesh.radius)
+    np.testing.assert_allclose(res.trace[:, -1], res.final_eyes, atol=1e-4 * mesh.radius)
+    steps = res.iterations
+    assert np.all(steps >= 1) and np.all(steps <= 100)
+    # rows after the last step repeat the end point
+    i = int(np.argmin(steps))
+    np.testing.assert_allclose(
+        res.trace[i, steps[i] :],
+        res.trace[i, -1][None].repeat(res.trace.shape[1] - steps[i], axis=0),
+        atol=1e-6 * mesh.radius,
+    )
+    # the winner is the best exactly scored candidate, and its record is that view's
+    assert res.exact_value == pytest.approx(res.candidate_values.min())
+    again = vq.view_measures(mesh, vq.exact_view(mesh, res.eye))
+    assert res.exact_value == pytest.approx(again["kl"], rel=1e-6)
+    assert res.exact["entropy"] == pytest.approx(again["entropy"], rel=1e-6)
+
+
+def test_two_boxes_beat_the_exact_sweep(two_boxes) -> None:
+    """The multi-start search is at least as good as the best of 642 exact sample views
+    (within 0.5 % of the range), and does not look along the row of boxes."""
+    mesh, model = two_boxes
+    eyes = vq.viewpoints(mesh, vq.sphere_points(642))
+    sweep = vq.exact_sweep(mesh, eyes, resolution=256)
+    for measure in ("kl", "entropy"):
+        res = vq.best_view(mesh, measure, model=model, resolution=256)
+        v = sweep[measure]
+        best = v.max() if vq.MAXIMISE[measure] else v.min()
+        gap = (best - res.exact_value) if vq.MAXIMISE[measure] else (res.exact_value - best)
+        assert gap <= 5e-3 * (v.max() - v.min()), measure
+    assert abs(res.direction[0]) < 0.9
+
+
+def test_heuristic_and_vmi(two_boxes) -> None:
+    mesh, model = two_boxes
+    eyes = vq.viewpoints(mesh, vq.sphere_points(162))
+    # the heuristic counts pixels: score at the resolution the soft surrogate imitates
+    # (512); at 256 aliasing lets one view glimpse a 13th face through the gap
+    sweep = vq.exact_sweep(mesh, eyes, resolution=512)
+    h = vq.best_view(mesh, "heuristic", model=model, resolution=512)
+    v = sweep["heuristic"]
+    assert h.exact_value >= v.max() - 0.02 * (v.max() - v.min())
+    assert h.exact_value == pytest.approx(h.exact["heuristic"])
+    m = vq.best_view(mesh, "vmi", model=model, resolution=256)
+    # exact VMI: the view's KL to p(z) of the 162 icosphere reference views
+    ref_eyes = vq.viewpoints(mesh, vq.sphere_points(162, "icosphere"))
+    sa = np.stack([v.solid_angles for v in vq.exact_views(mesh, ref_eyes, resolution=256)])
+    view = vq.exact_view(mesh, m.eye, resolution=256)
+    p_z = sa.sum(0) / sa.sum()
+    assert m.exact_value == pytest.approx(float(vq.kl(view.solid_angles, p_z)), rel=1e-5)
+    # VMI of the reference views themselves agrees with vq.vmi on the same set
+    ref_vmi = np.asarray(vq.vmi(sa))
+    own = [float(vq.kl(s, p_z)) for s in sa[:5]]
+    np.testing.assert_allclose(own, ref_vmi[:5], rtol=1e-4)
+    assert m.exact_value <= ref_vmi.min() + 0.02 * np.ptp(ref_vmi)
+
+
+@pytest.mark.parametrize(
+    "solver",
+    [optx.NonlinearCG(rtol=1e-3, atol=1e-6), "optax"],
+    ids=["NonlinearCG", "OptaxMinimiser"],
+)
+def test_other_solvers(cube, solver) -> None:
+    mesh, model = cube
+    if solver == "optax":
+        optax = pytest.importorskip("optax")
+        solver = optx.OptaxMinimiser(optax.adam(3e-2), rtol=1e-3, atol=1e-6)
+    res = vq.best_view(mesh, "kl", model=model, solver=solver, starts=8, max_steps=300)
+    assert _corner_angle(res.direction) < 4.0
+    assert res.exact_value == pytest.approx(0.7053, rel=1e-2)  # the BFGS optimum at 3 radii
+
+
+def test_invariant_to_translation_and_scale(two_boxes) -> None:
+    mesh, model = two_boxes
+    res = vq.best_view(mesh, "kl", model=model)
+    scale, shift = 37.5, np.array([1e3, -2e3, 5e2])
+    moved = vq.load_mesh((mesh.vertices * scale + shift, mesh.faces))
+    other = vq.best_view(moved, "kl")
+    angle = np.degrees(np.arccos(np.clip(res.direction @ other.direction, -1, 1)))
+    assert angle < 1.0
+    assert other.exact_value == pytest.approx(res.exact_value, rel=2e-3)
+    assert other.distance == pytest.approx(res.distance)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"measure": "beauty"}, r"unknown measure 'beauty'"),
+        ({"starts": 0}, r"starts must be an integer >= 1"),
+        ({"starts": 50, "coarse": 20}, r"starts \(50\) cannot exceed"),
+        ({"distance": 0.5}, r"distance must be > 1 bounding radius"),
+        ({"distance": (4.0, 2.0)}, r"min <= max"),
+        ({"max_steps": 2.5}, r"max_steps must be an integer"),
+    ],
+)
+def test_bad_arguments(cube, kwargs, match) -> None:
+    mesh, model = cube
+    with pytest.raises(vq.VPQError, match=match):
+        vq.best_view(mesh, model=model, **kwargs)
+
+
+def test_model_of_another_mesh(cube, two_boxes) -> None:
+    with pytest.raises(vq.VPQError, match=r"model has 12 faces but the mesh has 24"):
+        vq.best_view(two_boxes[0], model=cube[1])

@@ -1,0 +1,371 @@
+"""Continuous best-view search: multi-start gradient descent on the soft model, exact
+re-scoring of the best candidates.
+
+1. A coarse soft sweep over ``coarse`` Fibonacci directions; its best views, at least
+   ``separation`` apart, are the starts (a cube has flat local minima at edge-on views, so
+   a single start is not enough).
+2. All starts are optimised together (`jax.vmap`) with an optimistix minimiser on the
+   pole-free parameterisation of `_minimise`.
+3. The ``rescore`` best distinct end points, plus the best coarse sample, are rendered with
+   the exact pass (`exact_view`); the best exact value wins. So the answer is never worse,
+   in the exact measure, than the best coarse sample.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+from jaxtyping import Float, Int
+
+from . import _kernel_jax, _minimise, _vmi
+from ._errors import VPQError, check_int
+from ._exact import ExactView, exact_view
+from ._measures import kl
+from ._mesh import Mesh, load_mesh
+from ._soft import DEFAULT_POINTS, SoftModel
+from ._sweep import MAXIMISE, view_measures
+from ._viewpoints import DEFAULT_DISTANCE_FACTOR, sphere_points
+
+MEASURES = ("kl", "entropy", "entropy_background", "heuristic", "vmi")
+# Occlusion rays (sample views x surface points) of the model `best_view` and
+# `select_views` build when none is given: a third of `SoftModel.build`'s default, since the
+# search only has to land near the optimum (the exact pass picks among the candidates).
+# On lucy (100k faces) 300, 500 and 800 sample views all ended within 0.3 % of range of the
+# best of 642 exact views, better than it for KL; the build takes 5-8 s instead of 21 s.
+SEARCH_RAY_BUDGET = 40_000_000
+SEARCH_MIN_SAMPLES = 300
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class BestView:
+    """Result of `best_view`. Eyes are world coordinates; values are the measure's own
+    (maximise entropy, entropy_background, heuristic; minimise kl, vmi).
+
+    Attributes:
+        eye, direction, distance: the winning eye, its unit direction from the bounding
+            sphere's centre and its distance in bounding radii.
+        value: soft value at ``eye``; exact_value: exact value (item buffer at
+            ``resolution``); exact: every exact measure there.
+        measure, maximise: the measure and whether larger is better.
+        start_eyes, start_values: (S, 3), (S,) the starts and their soft values.
+        final_eyes, final_values: (S, 3), (S,) where each start ended, soft values.
+        statuses: optimistix status of each start ("successful", "max_steps", ...).
+        iterations: (S,) solver steps per start.
+        trace: (S, max_steps + 1, 3) eyes after each step (rows past a start's last step
+            repeat its end point).
+        candidate_eyes, candidate_values: the exactly re-scored eyes and exact values; the
+            last one is the best coarse sample.
+        coarse_eyes, coarse_values: the coarse soft sweep (for sphere plots).
+        view: the exact view of ``eye``.
+        seconds: wall time of the call; timings: per stage (build, starts, optimise,
+            rescore), seconds.
+    """
+
+    eye: Float[np.ndarray, "3"]
+    direction: Float[np.ndarray, "3"]
+    distance: float
+    value: float
+    exact_value: float
+    exact: dict[str, float]
+    measure: str
+    maximise: bool
+    start_eyes: Float[np.ndarray, "starts 3"]
+    start_values: Float[np.ndarray, " starts"]
+    final_eyes: Float[np.ndarray, "starts 3"]
+    final_values: Float[np.ndarray, " starts"]
+    statuses: list[str]
+    iterations: Int[np.ndarray, " starts"]
+    trace: Float[np.ndarray, "starts steps 3"]
+    candidate_eyes: Float[np.ndarray, "candidates 3"]
+    candidate_values: Float[np.ndarray, " candidates"]
+    coarse_eyes: Float[np.ndarray, "coarse 3"]
+    coarse_values: Float[np.ndarray, " coarse"]
+    view: ExactView
+    seconds: float
+    timings: dict[str, float]
+
+    def summary(self) -> dict:
+        """JSON-ready summary (no per-step trace)."""
+        return {
+            "measure": self.measure,
+            "maximise": self.maximise,
+            "eye": self.eye.tolist(),
+            "direction": self.direction.tolist(),
+            "distance": self.distance,
+            "soft_value": self.value,
+            "exact_value": self.exact_value,
+            "exact": self.exact,
+            "starts": [
+                {
+                    "start": s.tolist(),
+                    "start_value": float(sv),
+                    "end": e.tolist(),
+                    "end_value": float(ev),
+                    "status": st,
+                    "iterations": int(it),
+                }
+                for s, sv, e, ev, st, it in zip(
+                    self.start_eyes,
+                    self.start_values,
+                    self.final_eyes,
+                    self.final_values,
+                    self.statuses,
+                    self.iterations,
+                    strict=True,
+                )
+            ],
+            "seconds": self.seconds,
+            "timings": self.timings,
+        }
+
+
+def check_measure(measure: str) -> str:
+    if measure not in MEASURES:
+        raise VPQError(f"unknown measure {measure!r}: use one of {', '.join(MEASURES)}")
+    return measure
+
+
+def distance_bounds(distance) -> tuple[float, float]:
+    """(min, max) eye distance in bounding radii from ``distance``: None (the default
+    `DEFAULT_DISTANCE_FACTOR`), a number (fixed) or a pair (free within it)."""
+    if distance is None:
+        return DEFAULT_DISTANCE_FACTOR, DEFAULT_DISTANCE_FACTOR
+    pair = (distance, distance) if np.ndim(distance) == 0 else tuple(distance)
+    if len(pair) != 2:
+        raise VPQError(f"distance must be a number or a (min, max) pair, got {distance!r}")
+    lo, hi = (float(x) for x in pair)
+    if not (np.isfinite(lo) and np.isfinite(hi)) or lo <= 1.0 or hi < lo:
+        raise VPQError(
+            f"distance must be > 1 bounding radius (eyes outside the object), with min <= "
+            f"max; got {distance!r}"
+        )
+    return lo, hi
+
+
+def build_model(mesh: Mesh, distance: float = DEFAULT_DISTANCE_FACTOR) -> SoftModel:
+    """The soft model `best_view` and `select_views` build by default (see
+    `SEARCH_RAY_BUDGET`), with its occlusion masks sampled at ``distance`` radii."""
+    points = max(mesh.num_faces, DEFAULT_POINTS)
+    samples = int(np.clip(SEARCH_RAY_BUDGET // points, SEARCH_MIN_SAMPLES, 2562))
+    return SoftModel.build(mesh, samples=samples, distance_factor=distance)
+
+
+def search_model(model: SoftModel, measure: str, distance: float) -> tuple[SoftModel, str]:
+    """The soft model and soft measure name the search optimises for ``measure``."""
+    if measure == "vmi":
+        return _vmi.soft_model(model, distance), "kl"
+    return model, measure
+
+
+# The search optimises c . (soft measures NAMES) with a coefficient vector c that is an
+# array, so that one compiled program serves kl, entropy, entropy with background and VMI
+# (and both signs); only the heuristic, which needs a per-face exponential, has its own.
+_GROUPS = (("entropy", "entropy_background", "kl"), ("heuristic",))
+
+
+def _program(name: str, sign: float) -> tuple[tuple[str, ...], np.ndarray]:
+    names = next(g for g in _GROUPS if name in g)
+    return names, np.array([sign if n == name else 0.0 for n in names])
+
+
+@eqx.filter_jit
+def _search(model, y0s, bounds, coef, solver, names: tuple[str, ...], max_steps: int, token=None):
+    """All starts optimised together (`_minimise.minimise_many`: the solver's step under
+    `jax.vmap`). With a ``token`` (`_kernel_jax.register`), the point-form faces go
+    through the CPU kernel."""
+
+    def fn(y, args):
+        m, b, c, tok = args
+        e = _minimise.eye(y, m.center, m.radius, b)
+        vals = m.measures(e, names) if tok is None else m.kernel_measures(e, tok, names)
+        return sum(c[i] * vals[n] for i, n in enumerate(names)) + _minimise.radial_penalty(y)
+
+    args = (model, bounds, coef, token)
+    traces = _minimise.minimise_many(fn, solver, y0s, args, max_steps)
+    eyes = jax.vmap(lambda p: _minimise.eye(p, model.center, model.radius, bounds))
+    return traces, eyes(traces.y), jax.vmap(eyes)(traces.path)
+
+
+def soft_values(model: SoftModel, eyes: np.ndarray, name: str, pad: np.ndarray) -> np.ndarray:
+    """Soft ``name`` at ``eyes``, swept together with rows of ``pad`` up to ``len(pad)``
+    eyes, so that the sweep compiled for the coarse sweep is reused (no new shapes)."""
+    n = len(eyes)
+    batch = np.concatenate([eyes, pad[: max(len(pad) - n, 0)]])
+    out = model.sweep(jnp.asarray(batch, model.center.dtype), names=(name,))[name]
+    return np.asarray(out)[:n]
+
+
+def pick_separated(
+    dirs: Float[np.ndarray, "n 3"], score: Float[np.ndarray, " n"], count: int, angle: float
+) -> Int[np.ndarray, " k"]:
+    """Indices of up to ``count`` best (lowest ``score``) directions, each at least
+    ``angle`` radians from the ones picked before it (greedy non-maximum suppression)."""
+    order = np.argsort(score, kind="stable")
+    cos = np.cos(angle)
+    picked: list[int] = []
+    for i in order:
+        if all(dirs[i] @ dirs[j] < cos for j in picked):
+            picked.append(int(i))
+            if len(picked) == count:
+                break
+    return np.array(picked, dtype=int)
+
+
+def exact_value(
+    mesh: Mesh, view: ExactView, measure: str, distance: float, resolution: int
+) -> tuple[float, dict[str, float]]:
+    """The exact value of ``measure`` for ``view`` and all exact measures."""
+    values = view_measures(mesh, view)
+    if measure == "vmi":
+        ref = _vmi.exact_reference(mesh, distance, resolution)
+        values["vmi"] = float(kl(view.solid_angles, ref))
+    return values[measure], values
+
+
+def best_view(
+    mesh,
+    measure: str = "kl",
+    *,
+    starts: int = 16,
+    solver: optx.AbstractMinimiser | None = None,
+    distance=None,
+    model: SoftModel | None = None,
+    coarse: int = 642,
+    separation: float | None = None,
+    rescore: int = 4,
+    max_steps: int = 100,
+    resolution: int = 512,
+    progress: Callable[[str], None] | None = None,
+) -> BestView:
+    """Best viewpoint of ``mesh`` for ``measure`` by multi-start gradient search.
+
+    Args:
+        mesh: a `Mesh` or anything `load_mesh` reads.
+        measure: "kl" (default), "entropy", "entropy_background", "heuristic" (a soft
+            surrogate in the search, exact in the final score) or "vmi" (reference views
+            of `vpq_jax._vmi`).
+        starts: number of starts, optimised together under `jax.vmap`.
+        solver: any optimistix minimiser; ``optx.BFGS(rtol=1e-3, atol=1e-6)`` by default.
+        distance: eye distance in bounding radii: None (3), a number, or a (min, max) pair
+            within which the distance is optimised too.
+        model: a prebuilt `SoftModel` of this mesh (default: `build_model`, a model with a
+            third of `SoftModel.build`'s occlusion rays).
+        coarse: Fibonacci directions of the coarse sweep that picks the starts.
+        separation: minimum angle between starts, radians (default: twice the coarse
+            spacing, ``2 sqrt(4 pi / coarse)``).
+        rescore: how many of the best distinct end points are scored exactly.
+        max_steps: solver steps per start.
+        resolution: image side of the exact pass.
+        progress: called with the name of each stage as it starts.
+
+    Raises:
+        VPQError: unknown measure, bad counts or distances; `MeshError` for bad meshes.
+    """
+    t_start = time.perf_counter()
+    check_measure(measure)
+    for name, v, low in (
+        ("starts", starts, 1),
+        ("coarse", coarse, 1),
+        ("rescore", rescore, 1),
+        ("max_steps", max_steps, 1),
+        ("resolution", resolution, 8),
+    ):
+        check_int(name, v, low)
+    if starts > coarse:
+        raise VPQError(f"starts ({starts}) cannot exceed the coarse sweep's {coarse} views")
+    lo, hi = distance_bounds(distance)
+    mesh = mesh if isinstance(mesh, Mesh) else load_mesh(mesh)
+    solver = _minimise.default_solver() if solver is None else solver
+    note = progress or (lambda stage: None)
+    timings: dict[str, float] = {}
+
+    mid = 0.5 * (lo + hi)
+    t0 = time.perf_counter()
+    if model is None:
+        note("build")
+        model = build_model(mesh, mid)
+    elif model.num_faces != mesh.num_faces:
+        raise VPQError(f"model has {model.num_faces} faces but the mesh has {mesh.num_faces}")
+    timings["build"] = time.perf_counter() - t0
+    maximise = MAXIMISE[measure]
+    sign = -1.0 if maximise else 1.0
+
+    note("starts")
+    t0 = time.perf_counter()
+    smodel, name = search_model(model, measure, mid)
+    dirs = sphere_points(int(coarse))
+    coarse_eyes = mesh.center + mid * mesh.radius * dirs
+    values = np.asarray(
+        smodel.sweep(jnp.asarray(coarse_eyes, model.center.dtype), names=(name,))[name]
+    )
+    sep = 2.0 * np.sqrt(4.0 * np.pi / coarse) if separation is None else float(separation)
+    picked = pick_separated(dirs, sign * values, int(starts), sep)
+    timings["starts"] = time.perf_counter() - t0
+
+    note("optimise")
+    t0 = time.perf_counter()
+    dtype = model.center.dtype
+    s0 = 0.0  # the middle of the distance range
+    y0s = _minimise.initial(jnp.asarray(dirs[picked], dtype), hi > lo, s0)
+    bounds = jnp.asarray([lo, hi], dtype)
+    names, coef = _program(name, sign)
+    coef = jnp.asarray(coef, dtype)
+    usable = smodel._kernel_unusable(y0s) is None and "heuristic" not in names
+    token = _kernel_jax.register(smodel) if usable else None
+    traces, ends, paths = _search(smodel, y0s, bounds, coef, solver, names, int(max_steps), token)
+    ends = np.asarray(ends, np.float64)
+    final_values = soft_values(smodel, ends, name, coarse_eyes)
+    timings["optimise"] = time.perf_counter() - t0
+
+    note("rescore")
+    t0 = time.perf_counter()
+    ok = np.isfinite(final_values) & np.all(np.isfinite(ends), axis=1)
+    end_dirs = ends - mesh.center
+    end_dirs /= np.linalg.norm(end_dirs, axis=1, keepdims=True)
+    score = np.where(ok, sign * final_values, np.inf)
+    best = pick_separated(end_dirs, score, int(rescore), np.radians(0.5))
+    best = best[ok[best]]
+    cand = np.concatenate([ends[best], coarse_eyes[picked[:1]]])
+    scored = []
+    for e in cand:
+        view = exact_view(mesh, e, resolution=resolution)
+        scored.append((*exact_value(mesh, view, measure, mid, resolution), view))
+    exact_vals = np.array([s[0] for s in scored])
+    win = int(np.argmax(exact_vals) if maximise else np.argmin(exact_vals))
+    timings["rescore"] = time.perf_counter() - t0
+
+    eye = cand[win]
+    rel = eye - mesh.center
+    dist = float(np.linalg.norm(rel))
+    soft_at = float(np.concatenate([final_values[best], values[picked[:1]]])[win])
+    return BestView(
+        eye=eye,
+        direction=rel / dist,
+        distance=dist / mesh.radius,
+        value=soft_at,
+        exact_value=float(exact_vals[win]),
+        exact=scored[win][1],
+        measure=measure,
+        maximise=maximise,
+        start_eyes=coarse_eyes[picked],
+        start_values=values[picked],
+        final_eyes=ends,
+        final_values=final_values,
+        statuses=_minimise.status_names(traces.result),
+        iterations=np.asarray(traces.steps),
+        trace=np.asarray(paths, np.float64),
+        candidate_eyes=cand,
+        candidate_values=exact_vals,
+        coarse_eyes=coarse_eyes,
+        coarse_values=values,
+        view=scored[win][2],
+        seconds=time.perf_counter() - t_start,
+        timings=timings,
+    )

@@ -1,0 +1,300 @@
+"""n-view selection by the mixture KL (Sbert et al. 2005, Sec. 3, Eq. 6).
+
+Greedy: the first view is the minimum-KL candidate; each further view is the candidate
+whose mixture with the views already chosen, (sum_j p(.|v_j) + p(.|v)) / (k + 1), has the
+least KL to the true area distribution q. ``refine`` moves each new view by gradient
+descent on that mixture KL (earlier views fixed); ``joint`` then optimises all views
+together. Search values come from the soft model; the chosen views are re-scored exactly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+from jaxtyping import Array, Float
+
+from . import _minimise
+from ._best_view import build_model, distance_bounds
+from ._errors import VPQError, check_int
+from ._exact import exact_view
+from ._measures import kl, mixture_kl, plogq, safe_normalise
+from ._mesh import Mesh, load_mesh
+from ._soft import SoftModel
+from ._viewpoints import ICOSPHERE_COUNTS, sphere_points
+
+DEFAULT_THRESHOLD = 0.01  # nats; used when neither n nor threshold is given
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Selection:
+    """Result of `select_views`.
+
+    Attributes:
+        eyes, directions: (n, 3) chosen eyes (world) and unit directions, in order.
+        kl_curve: (n,) soft mixture KL after each added view (the paper's Fig. 8).
+        exact_kl_curve: (n,) the same from the exact pass at the greedy eyes.
+        greedy_eyes: (n, 3) the greedy (and refined) views, before joint optimisation;
+            ``eyes`` is the same unless the joint optimisation was kept.
+        exact_kl: exact mixture KL of ``eyes``.
+        exact_values: (n,) exact KL of each of ``eyes`` alone.
+        increases: indices of the steps at which the mixture KL went up (soft).
+        stop: why selection stopped: "n", "threshold" or "max_views".
+        joint: None, or the joint optimisation's soft and exact mixture KL before and
+            after and whether it was kept (only if it did not raise the exact mixture KL).
+        seconds, timings: wall time in total and per stage.
+    """
+
+    eyes: Float[np.ndarray, "n 3"]
+    directions: Float[np.ndarray, "n 3"]
+    kl_curve: Float[np.ndarray, " n"]
+    exact_kl_curve: Float[np.ndarray, " n"]
+    greedy_eyes: Float[np.ndarray, "n 3"]
+    exact_kl: float
+    exact_values: Float[np.ndarray, " n"]
+    increases: list[int]
+    stop: str
+    joint: dict | None
+    seconds: float
+    timings: dict[str, float]
+
+    def summary(self) -> dict:
+        return {
+            "eyes": self.eyes.tolist(),
+            "directions": self.directions.tolist(),
+            "kl_curve": self.kl_curve.tolist(),
+            "exact_kl_curve": self.exact_kl_curve.tolist(),
+            "greedy_eyes": self.greedy_eyes.tolist(),
+            "exact_kl": self.exact_kl,
+            "exact_values": self.exact_values.tolist(),
+            "increases": self.increases,
+            "stop": self.stop,
+            "joint": self.joint,
+            "seconds": self.seconds,
+            "timings": self.timings,
+        }
+
+
+def _p(model: SoftModel, e: Array) -> Array:
+    """Soft distribution p(.|v) over faces (internal order) at eye ``e``."""
+    return safe_normalise(model._internal(e))
+
+
+def _kl_q(model: SoftModel, mix: Array) -> Array:
+    """KL of a distribution over faces (internal order) to q = A / A_T."""
+    return (plogq(mix, mix) - mix * model.log_q).sum()
+
+
+@eqx.filter_jit
+def _mixture_scores(model: SoftModel, eyes: Array, total: Array, count: Array) -> Array:
+    """Mixture KL of (total + p(.|e)) / (count + 1) for every candidate eye."""
+
+    def one(e):
+        return _kl_q(model, (total + _p(model, e)) / (count + 1.0))
+
+    return jax.lax.map(one, eyes, batch_size=16)
+
+
+@eqx.filter_jit
+def _distribution(model: SoftModel, e: Array) -> Array:
+    return _p(model, e)
+
+
+def _eye(model, y, bounds):
+    return _minimise.eye(y, model.center, model.radius, bounds)
+
+
+@eqx.filter_jit
+def _refine(model, y0, total, count, bounds, solver, max_steps: int):
+    def fn(y, args):
+        m, t, c, b = args
+        return _kl_q(m, (t + _p(m, _eye(m, y, b))) / (c + 1.0)) + _minimise.radial_penalty(y)
+
+    tr = _minimise.minimise(fn, solver, y0, (model, total, count, bounds), max_steps)
+    e = _eye(model, tr.y, bounds)
+    return tr, e, _kl_q(model, (total + _p(model, e)) / (count + 1.0))
+
+
+@eqx.filter_jit
+def _joint(model, ys, bounds, solver, max_steps: int):
+    def fn(y, args):
+        m, b = args
+        y = y.reshape(-1, 3)
+        mix = jax.vmap(lambda yi: _p(m, _eye(m, yi, b)))(y).mean(axis=0)
+        pen = jax.vmap(_minimise.radial_penalty)(y).sum()
+        return _kl_q(m, mix) + pen
+
+    tr = _minimise.minimise(fn, solver, ys.reshape(-1), (model, bounds), max_steps)
+    eyes = jax.vmap(lambda yi: _eye(model, yi, bounds))(tr.y.reshape(-1, 3))
+    return tr, eyes
+
+
+@eqx.filter_jit
+def _set_kl(model, eyes):
+    return _kl_q(model, jax.vmap(lambda e: _p(model, e))(eyes).mean(axis=0))
+
+
+def _check(n, threshold, max_views, candidates) -> None:
+    if n is not None:
+        check_int("n", n, 1)
+    if threshold is not None and not (np.isfinite(threshold) and threshold >= 0):
+        raise VPQError(f"threshold must be a number >= 0, got {threshold!r}")
+    check_int("max_views", max_views, 1)
+    check_int("candidates", candidates, 2)
+
+
+def select_views(
+    mesh,
+    n: int | None = None,
+    *,
+    threshold: float | None = None,
+    max_views: int = 12,
+    candidates: int = 2562,
+    refine: bool = True,
+    joint: bool = False,
+    distance=None,
+    model: SoftModel | None = None,
+    solver: optx.AbstractMinimiser | None = None,
+    max_steps: int = 60,
+    resolution: int = 512,
+    progress: Callable[[str], None] | None = None,
+) -> Selection:
+    """Greedy KL n-view selection (Sbert et al. 2005, Eq. 6).
+
+    Args:
+        mesh: a `Mesh` or anything `load_mesh` reads.
+        n: number of views; stop there.
+        threshold: stop when adding the best next view lowers the mixture KL by less
+            than this (nats); that view is not added. With neither n nor threshold,
+            ``threshold = DEFAULT_THRESHOLD``.
+        max_views: upper bound on the number of views in threshold mode (and on n).
+        candidates: candidate directions: icosphere vertices when the count is one of
+            12, 42, 162, 642, 2562, 10242, Fibonacci directions otherwise.
+        refine: move each newly added view by gradient descent on the mixture KL.
+        joint: after greedy selection, optimise all views together; kept only if the
+            exact mixture KL does not rise.
+        distance: eye distance in bounding radii (a number; default 3).
+        model, solver, max_steps: soft model (default `vpq_jax._best_view.build_model`),
+            optimistix minimiser
+            (BFGS by default) and its step limit for refinement.
+        resolution: image side of the exact re-scoring.
+        progress: called with a stage name as each starts.
+    """
+    t_start = time.perf_counter()
+    _check(n, threshold, max_views, candidates)
+    if n is not None and n > max_views:
+        max_views = int(n)
+    if n is None and threshold is None:
+        threshold = DEFAULT_THRESHOLD
+    lo, hi = distance_bounds(distance)
+    if hi > lo:
+        raise VPQError("select_views takes a fixed distance (a number), not a range")
+    mesh = mesh if isinstance(mesh, Mesh) else load_mesh(mesh)
+    solver = _minimise.default_solver() if solver is None else solver
+    note = progress or (lambda stage: None)
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    if model is None:
+        note("build")
+        model = build_model(mesh, lo)
+    elif model.num_faces != mesh.num_faces:
+        raise VPQError(f"model has {model.num_faces} faces but the mesh has {mesh.num_faces}")
+    timings["build"] = time.perf_counter() - t0
+
+    dtype = model.center.dtype
+    kind = "icosphere" if candidates in ICOSPHERE_COUNTS else "fibonacci"
+    dirs = sphere_points(int(candidates), kind)
+    cand = jnp.asarray(mesh.center + lo * mesh.radius * dirs, dtype)
+    bounds = jnp.asarray([lo, lo], dtype)
+    total = jnp.zeros(model.log_q.shape, dtype)
+    chosen: list[np.ndarray] = []
+    curve: list[float] = []
+    increases: list[int] = []
+    stop = "max_views" if n is None else "n"
+    t0 = time.perf_counter()
+    target = int(n) if n is not None else int(max_views)
+    while len(chosen) < target:
+        note(f"view {len(chosen) + 1}")
+        count = jnp.asarray(float(len(chosen)), dtype)
+        scores = np.asarray(_mixture_scores(model, cand, total, count), np.float64)
+        best = int(np.argmin(scores))
+        eye, value = np.asarray(cand[best], np.float64), float(scores[best])
+        if refine:
+            y0 = jnp.asarray(dirs[best], dtype)
+            _, e, refined = _refine(model, y0, total, count, bounds, solver, int(max_steps))
+            refined = float(refined)
+            if np.isfinite(refined) and refined <= value:
+                eye, value = np.asarray(e, np.float64), refined
+        if chosen and threshold is not None and curve[-1] - value < threshold:
+            stop = "threshold"
+            break
+        if chosen and value > curve[-1]:
+            increases.append(len(chosen))
+        chosen.append(eye)
+        curve.append(value)
+        total = total + _distribution(model, jnp.asarray(eye, dtype))
+    timings["greedy"] = time.perf_counter() - t0
+
+    eyes = np.array(chosen)
+    greedy_eyes = eyes.copy()
+    note("exact")
+    t0 = time.perf_counter()
+    exact_p = _exact_distributions(mesh, eyes, resolution)
+    exact_curve = np.array(
+        [float(mixture_kl(exact_p[: i + 1], mesh.face_areas)) for i in range(len(eyes))]
+    )
+    timings["exact"] = time.perf_counter() - t0
+    joint_info = None
+    if joint and len(eyes) > 1:
+        note("joint")
+        t0 = time.perf_counter()
+        rel = eyes - mesh.center
+        ys = jnp.asarray(rel / np.linalg.norm(rel, axis=1, keepdims=True), dtype)
+        tr, jeyes = _joint(model, ys, bounds, solver, int(max_steps) * 2)
+        jeyes = np.asarray(jeyes, np.float64)
+        soft_before = float(_set_kl(model, jnp.asarray(eyes, dtype)))
+        soft_after = float(_set_kl(model, jnp.asarray(jeyes, dtype)))
+        jp = _exact_distributions(mesh, jeyes, resolution)
+        exact_before = float(exact_curve[-1])
+        exact_after = float(mixture_kl(jp, mesh.face_areas))
+        kept = bool(np.isfinite(exact_after) and exact_after <= exact_before)
+        joint_info = {
+            "soft_before": soft_before,
+            "soft_after": soft_after,
+            "exact_before": exact_before,
+            "exact_after": exact_after,
+            "kept": kept,
+            "steps": int(tr.steps),
+            "status": _minimise.status_names(tr.result)[0],
+        }
+        if kept:
+            eyes, exact_p = jeyes, jp
+        timings["joint"] = time.perf_counter() - t0
+
+    exact_values = np.array([float(kl(p, mesh.face_areas)) for p in exact_p])
+    rel = eyes - mesh.center
+    return Selection(
+        eyes=eyes,
+        directions=rel / np.linalg.norm(rel, axis=1, keepdims=True),
+        kl_curve=np.array(curve),
+        exact_kl_curve=exact_curve,
+        exact_values=exact_values,
+        greedy_eyes=greedy_eyes,
+        exact_kl=float(mixture_kl(exact_p, mesh.face_areas)),
+        increases=increases,
+        stop=stop,
+        joint=joint_info,
+        seconds=time.perf_counter() - t_start,
+        timings=timings,
+    )
+
+
+def _exact_distributions(mesh: Mesh, eyes: np.ndarray, resolution: int) -> np.ndarray:
+    """(n, F) exact visible solid angles of each eye."""
+    return np.stack([exact_view(mesh, e, resolution=resolution).solid_angles for e in eyes])

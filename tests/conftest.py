@@ -1,5 +1,6 @@
 """Test configuration: float64 on (as optimistix/diffrax tests do), shared helpers."""
 
+import os
 from pathlib import Path
 
 import jax
@@ -7,6 +8,8 @@ import numpy as np
 import pytest
 
 jax.config.update("jax_enable_x64", True)
+# the CLI turns on JAX's persistent compilation cache; tests must not write to ~/.cache
+os.environ.setdefault("VPQ_COMPILATION_CACHE", "0")
 
 SHARED_MESHES = Path(__file__).resolve().parents[2] / "shared" / "meshes"
 

@@ -84,13 +84,63 @@ def test_sphere_writes_four_files(cube: Path, tmp_path: Path, capsys) -> None:
     assert "best" in stdout and str(out / "sphere.png") in stdout
 
 
-def test_demo_writes_files(tmp_path: Path) -> None:
+DEMO_OUTPUTS = ("best.png", "sphere.png", "result.json", "views.png", "kl_curve.png",
+                "selection.json")
+
+
+def test_demo_runs_best_view_and_selection(tmp_path: Path, capsys) -> None:
+    """The README's first command: best view and 6-view selection of the mug. The JSON
+    records are checked against exact views recomputed here."""
+    import vpq_jax as vq
+    from vpq_jax._cli import load
+
     out = tmp_path / "demo"
-    argv = ["demo", "--views", "12", "--resolution", "48", "--out", str(out), "--quiet"]
+    assert main(["demo", "--resolution", "64", "--out", str(out), "--quiet"]) == 0
+    assert _files(out) == sorted(DEMO_OUTPUTS)
+    stdout = capsys.readouterr().out
+    for name in DEMO_OUTPUTS:
+        assert str(out / name) in stdout
+    mesh = load("demo:mug")
+    best = json.loads((out / "result.json").read_text())
+    assert best["mesh"] == "demo:mug" and best["measure"] == "kl" and len(best["starts"]) == 16
+    again = vq.view_measures(mesh, vq.exact_view(mesh, np.array(best["eye"]), resolution=64))
+    assert best["exact_value"] == pytest.approx(again["kl"], rel=1e-5)
+    sel = json.loads((out / "selection.json").read_text())
+    assert len(sel["eyes"]) == 6 and sel["stop"] == "n" and sel["joint"] is not None
+    sa = np.stack([vq.exact_view(mesh, np.array(e), resolution=64).solid_angles
+                   for e in sel["eyes"]])
+    mix = float(vq.mixture_kl(sa, mesh.face_areas))
+    assert sel["exact_kl"] == pytest.approx(mix, rel=1e-5)
+    assert sel["exact_kl_curve"][-1] == pytest.approx(sel["joint"]["exact_before"])
+    assert sel["exact_kl"] <= sel["joint"]["exact_before"] + 1e-9  # joint never worse
+    assert plt.imread(out / "best.png").shape[:2] == (64, 64)
+    for name in ("sphere.png", "views.png", "kl_curve.png"):
+        assert plt.imread(out / name).ndim == 3
+
+
+def test_best_view_json(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "bv"
+    argv = ["best-view", "demo:blocks", "--measure", "entropy", "--starts", "4",
+            "--resolution", "64", "--out", str(out), "--json", "--quiet"]
     assert main(argv) == 0
-    assert _files(out) == sorted(OUTPUTS)
-    assert json.loads((out / "sphere.json").read_text())["mesh"] == "demo:mug"
-    assert plt.imread(out / "best.png").shape[:2] == (48, 48)
+    lines = capsys.readouterr().out.strip().splitlines()
+    record = json.loads(lines[1])  # after the one-line summary
+    assert record["measure"] == "entropy" and record["maximise"] is True
+    assert record["exact_value"] == pytest.approx(record["exact"]["entropy"])
+    assert len(record["starts"]) == 4
+    assert _files(out) == ["best.png", "result.json", "sphere.png"]
+
+
+def test_select_threshold(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "sel"
+    argv = ["select", "demo:blocks", "--threshold", "0.05", "--candidates", "162",
+            "--resolution", "64", "--out", str(out), "--quiet"]
+    assert main(argv) == 0
+    sel = json.loads((out / "selection.json").read_text())
+    assert sel["stop"] in ("threshold", "max_views")
+    drops = -np.diff(sel["kl_curve"])
+    assert np.all(drops >= 0.05)  # every added view lowered the soft mixture KL enough
+    assert _files(out) == ["kl_curve.png", "selection.json", "views.png"]
 
 
 _UNREADABLE = r"cannot read mesh file .*{name}|{name} has zero faces"
@@ -144,6 +194,13 @@ def test_bad_mesh_is_one_line_error(tmp_path: Path, capsys, make, pattern: str) 
         (["sphere", "{cube}", "--views", "0", "--out", "{out}"], r"--views"),
         (["sphere", "demo:teapot", "--out", "{out}"], r"unknown demo mesh"),
         (["nonsense"], r"invalid choice"),
+        (["select", "{cube}", "--n", "0", "--out", "{out}"], r"n must be an integer >= 1"),
+        (["select", "{cube}", "--threshold", "-1", "--out", "{out}"], r"threshold must be"),
+        (["select", "{cube}", "--n", "2", "--threshold", "0.1"], r"not allowed with"),
+        (["best-view", "{cube}", "--measure", "beauty"], r"invalid choice: 'beauty'"),
+        (["best-view", "{cube}", "--starts", "0", "--out", "{out}"], r"starts must be"),
+        (["best-view", "{cube}", "--distance-factor", "1", "--out", "{out}"], r"distance"),
+        (["best-view", "demo:teapot", "--out", "{out}"], r"unknown demo mesh"),
     ],
 )
 def test_bad_arguments_are_one_line_errors(cube: Path, tmp_path: Path, capsys, argv, pattern):

@@ -1,4 +1,5 @@
-"""The ``vpq`` command line: ``vpq measure``, ``vpq sphere``, ``vpq demo``, ``vpq verify``.
+"""The ``vpq`` command line: ``vpq measure``, ``vpq sphere``, ``vpq verify`` here;
+``vpq best-view``, ``vpq select`` and ``vpq demo`` in `_cli_views`.
 
 Heavy imports (jax, trimesh, matplotlib, the vpq_jax internals) happen inside the command
 functions so that ``vpq --help`` is fast. Bad input ends in one line ``vpq: error: ...`` on
@@ -49,6 +50,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             warnings.simplefilter("ignore", cat)
         warnings.showwarning = _show_warning
         try:
+            if os.environ.get("VPQ_COMPILATION_CACHE", "1") != "0":
+                from ._cache import enable_compilation_cache
+
+                enable_compilation_cache()
             return int(args.func(args) or 0)
         except (ValueError, OSError) as exc:  # VPQError is a ValueError
             return _fail(str(exc) or type(exc).__name__)
@@ -112,14 +117,6 @@ def _build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_sphere)
 
     p = sub.add_parser(
-        "demo",
-        help="the sphere job on the built-in mug",
-        description="Run the sphere job (KL, Fibonacci samples) on the built-in demo:mug.",
-    )
-    _sphere_options(p, views=162, resolution=256, out="vpq-demo")
-    p.set_defaults(func=_cmd_demo, kind="fibonacci", measure="kl", distance_factor=3.0)
-
-    p = sub.add_parser(
         "verify",
         help="soft model vs exact pass over a viewpoint sphere: table, picture, JSON",
         description="Compare the soft (differentiable) model with the exact pass: per-view "
@@ -146,6 +143,9 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the JSON record to stdout")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_verify)
+    from ._cli_views import add_commands
+
+    add_commands(sub, "mesh file, or demo:mug / demo:blocks")
     return parser
 
 
@@ -213,11 +213,6 @@ def _cmd_measure(args: argparse.Namespace) -> int:
 def _cmd_sphere(args: argparse.Namespace) -> int:
     _check_out(args.out)
     return _sphere_job(load(args.mesh), args)
-
-
-def _cmd_demo(args: argparse.Namespace) -> int:
-    _check_out(args.out)
-    return _sphere_job(load("demo:mug"), args)
 
 
 def _check_out(out: str) -> None:

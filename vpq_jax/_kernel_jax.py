@@ -67,43 +67,43 @@ def register(model) -> np.ndarray:
     return np.int32(_TOKENS[key])
 
 
-def _host(closed: bool, width: float, col0: int, token, e, idx, w) -> np.ndarray:
+def _host(closed: bool, width: float, col0: int, grad: bool, token, e, idx, w) -> np.ndarray:
     """The callback; any leading batch axes on e, idx and w (``vmap_method=
-    "expand_dims"``; the token comes with size-1 leading axes)."""
+    "expand_dims"``; the token comes with size-1 leading axes). ``grad``: the sums and
+    their derivatives (`_kernel.point_sums_grad`), else the sums alone (`point_sums`)."""
     arrays = _HOST[int(np.asarray(token).reshape(-1)[0])][0]
     e = np.asarray(e)
     batch = e.shape[:-1]
-    out = _kernel.point_sums_grad(
-        e.reshape(-1, 3),
-        np.asarray(idx).reshape(-1, 6),
-        np.asarray(w).reshape(-1, 6),
-        arrays[:8],
-        arrays[8],
-        arrays[9],
-        col0,
-        closed,
-        width,
-    )
-    return out.reshape(*batch, _kernel.GRAD_SIZE)
+    e, idx, w = e.reshape(-1, 3), np.asarray(idx).reshape(-1, 6), np.asarray(w).reshape(-1, 6)
+    rows, front, back = arrays[:8], arrays[8], arrays[9]
+    if grad:
+        out = _kernel.point_sums_grad(e, idx, w, rows, front, back, col0, closed, width)
+    else:
+        none = np.zeros(len(e), np.float32)  # scale 0: the heuristic's sum is not computed
+        out = _kernel.point_sums(e, idx, w, rows, front, back, col0, closed, width, none, rows[7])[
+            :, :3
+        ]
+    return out.reshape(*batch, out.shape[-1])
 
 
-def _call(static: tuple, token, e: Array, idx: Array, w: Array) -> Float[Array, "30"]:
-    host = functools.partial(_host, *static)
-    shape = jax.ShapeDtypeStruct((_kernel.GRAD_SIZE,), jnp.float32)
+def _call(static: tuple, grad: bool, token, e: Array, idx: Array, w: Array) -> Array:
+    host = functools.partial(_host, *static, grad)
+    shape = jax.ShapeDtypeStruct((_kernel.GRAD_SIZE if grad else 3,), jnp.float32)
     return jax.pure_callback(host, shape, token, e, idx, w, vmap_method="expand_dims")
 
 
-# static = (closed, width, first point-form column): hashable, so a nondiff argument
+# static = (closed, width, first point-form column): hashable, so a nondiff argument.
+# Evaluated without derivatives (e.g. a sweep), it runs the forward kernel only.
 @functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
 def _sums(static: tuple, token, e: Array, idx: Array, w: Array) -> Array:
-    return _call(static, token, e, idx, w)[:3]
+    return _call(static, False, token, e, idx, w)
 
 
 @_sums.defjvp
 def _sums_jvp(static, primals, tangents):
     token, e, idx, w = primals
     _, de, _, dw = tangents
-    out = _call(static, token, e, idx, w)
+    out = _call(static, True, token, e, idx, w)
     je = out[3:12].reshape(3, 3)
     jw = out[12:30].reshape(3, 6)
     return out[:3], je @ de + jw @ dw

@@ -6,9 +6,11 @@ For each mesh, in one process:
   2. the soft model best_view builds when given none (`_best_view.build_model`), timed;
   3. for kl and entropy, `best_view` on that model three times: after `jax.clear_caches()`
      with JAX's persistent compilation cache in a new empty directory, so the call pays
-     its compilation ("cold"); after `jax.clear_caches()` again, so it traces and loads
-     the compiled programs from that disk cache ("disk", what a second `vpq` run on the
-     same mesh pays); and warm (in-memory cache).
+     its compilation ("cold"); after `jax.clear_caches()` again, so it traces again and
+     loads what that disk cache holds ("disk", close to what a second `vpq` run on the
+     same mesh pays; programs with the CPU kernel's host callback, used from
+     `_best_view.KERNEL_MIN_FACES` point-form faces, are not kept by JAX's cache and are
+     compiled again); and warm (in-memory cache).
 
 Quality: the gap between best_view's exact value and the sweep's best, in % of the
 measure's range over the sweep (positive = worse than the sweep; target <= 0.2).

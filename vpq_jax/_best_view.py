@@ -41,6 +41,13 @@ MEASURES = ("kl", "entropy", "entropy_background", "heuristic", "vmi")
 # best of 642 exact views, better than it for KL; the build takes 5-8 s instead of 21 s.
 SEARCH_RAY_BUDGET = 40_000_000
 SEARCH_MIN_SAMPLES = 300
+# The search (and its coarse sweep) sums point-form faces in the CPU kernel (a host callback,
+# `_kernel_jax`; the sweep's `_kernel`) only from this many of them: there it runs ~3x faster
+# than XLA's program (lucy: 0.7 against 2.2 s for 16 starts); below, the two run alike
+# (chair: 0.13 against 0.14 s), and the pure XLA programs have the advantage that JAX's
+# persistent compilation cache keeps them (a program with a host callback is compiled
+# again in every process) and that numba is not imported.
+KERNEL_MIN_FACES = 20_000
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -198,7 +205,9 @@ def soft_values(model: SoftModel, eyes: np.ndarray, name: str, pad: np.ndarray) 
     eyes, so that the sweep compiled for the coarse sweep is reused (no new shapes)."""
     n = len(eyes)
     batch = np.concatenate([eyes, pad[: max(len(pad) - n, 0)]])
-    out = model.sweep(jnp.asarray(batch, model.center.dtype), names=(name,))[name]
+    backend = "auto" if model.num_faces - model.n_exact >= KERNEL_MIN_FACES else "jax"
+    out = model.sweep(jnp.asarray(batch, model.center.dtype), names=(name,), backend=backend)
+    out = out[name]
     return np.asarray(out)[:n]
 
 
@@ -302,8 +311,11 @@ def best_view(
     smodel, name = search_model(model, measure, mid)
     dirs = sphere_points(int(coarse))
     coarse_eyes = mesh.center + mid * mesh.radius * dirs
+    backend = "auto" if smodel.num_faces - smodel.n_exact >= KERNEL_MIN_FACES else "jax"
     values = np.asarray(
-        smodel.sweep(jnp.asarray(coarse_eyes, model.center.dtype), names=(name,))[name]
+        smodel.sweep(jnp.asarray(coarse_eyes, model.center.dtype), names=(name,), backend=backend)[
+            name
+        ]
     )
     sep = 2.0 * np.sqrt(4.0 * np.pi / coarse) if separation is None else float(separation)
     picked = pick_separated(dirs, sign * values, int(starts), sep)
@@ -317,7 +329,11 @@ def best_view(
     bounds = jnp.asarray([lo, hi], dtype)
     names, coef = _program(name, sign)
     coef = jnp.asarray(coef, dtype)
-    usable = smodel._kernel_unusable(y0s) is None and "heuristic" not in names
+    usable = (
+        smodel._kernel_unusable(y0s) is None
+        and "heuristic" not in names
+        and smodel.num_faces - smodel.n_exact >= KERNEL_MIN_FACES
+    )
     token = _kernel_jax.register(smodel) if usable else None
     traces, ends, paths = _search(smodel, y0s, bounds, coef, solver, names, int(max_steps), token)
     ends = np.asarray(ends, np.float64)

@@ -112,11 +112,12 @@ def _check(args, best: bool, select: bool) -> None:
 
 
 def _model(mesh, args, quiet_label: str):
-    import vpq_jax
+    """The soft model best_view and select_views build by default, built once for both."""
+    from vpq_jax._best_view import build_model
 
     if not args.quiet:
         print(f"{quiet_label}: building the soft model ({mesh.num_faces} faces)", file=sys.stderr)
-    return vpq_jax.SoftModel.build(mesh, distance_factor=args.distance_factor)
+    return build_model(mesh, args.distance_factor)
 
 
 def run_best_view(mesh, args, model, tmp: str) -> dict[str, Any]:

@@ -173,7 +173,8 @@ def select_views(
         threshold: stop when adding the best next view lowers the mixture KL by less
             than this (nats); that view is not added. With neither n nor threshold,
             ``threshold = DEFAULT_THRESHOLD``.
-        max_views: upper bound on the number of views in threshold mode (and on n).
+        max_views: upper bound on the number of views in threshold mode (a larger n
+            wins).
         candidates: candidate directions: icosphere vertices when the count is one of
             12, 42, 162, 642, 2562, 10242, Fibonacci directions otherwise.
         refine: move each newly added view by gradient descent on the mixture KL.
@@ -181,8 +182,8 @@ def select_views(
             exact mixture KL does not rise.
         distance: eye distance in bounding radii (a number; default 3).
         model, solver, max_steps: soft model (default `vpq_jax._best_view.build_model`),
-            optimistix minimiser
-            (BFGS by default) and its step limit for refinement.
+            optimistix minimiser (BFGS by default) and its step limit for refinement (twice
+            that for the joint optimisation).
         resolution: image side of the exact re-scoring.
         progress: called with a stage name as each starts.
     """

@@ -52,35 +52,39 @@ def point_sums(
     ``front[:, col0:]`` and ``back[:, col0:]`` (``back`` unused if ``closed``); ``scales``
     the heuristic's pixels per steradian per view (0: s3 is not computed).
     """
-    if idx.shape[1] != 6:
-        raise ValueError(f"the CPU kernel interpolates k = 6 sample views, got k = {idx.shape[1]}")
+    args = _kernel_args(eyes, idx, w, rows, front, back, col0, closed, width)
     import numba
 
     from . import _kernel_numba
 
     f32 = np.float32
-    rows = tuple(np.ascontiguousarray(r, f32) for r in rows)
     out = np.zeros((len(eyes), 4), f32)
+    scales, valid = np.ascontiguousarray(scales, f32), np.ascontiguousarray(valid, f32)
+    _kernel_numba.views(*args, scales, valid, out, numba.get_num_threads())
+    return out
+
+
+def _kernel_args(eyes, idx, w, rows, front, back, col0, closed, width) -> tuple:
+    """The arguments both kernels take first, checked and in the dtypes and layout numba
+    compiled them for."""
+    if idx.shape[1] != 6:
+        raise ValueError(f"the CPU kernel interpolates k = 6 sample views, got k = {idx.shape[1]}")
+    f32 = np.float32
     # width 0 is the plain |omega|: u = min(|cos theta| / width, 1) = 1 wherever omega > 0.
     # 1 / width is then a large finite number (fastmath assumes no infinities, and
     # |cos theta| * 1e30 cannot overflow); omega = 0 still gives u = 0.
     inv_width = f32(1e30) if width == 0 else f32(1.0 / width)
-    _kernel_numba.views(
+    return (
         np.ascontiguousarray(eyes, f32),
         np.ascontiguousarray(idx, np.int64),
         np.ascontiguousarray(w, f32),
-        rows,
+        tuple(np.ascontiguousarray(r, f32) for r in rows),
         np.ascontiguousarray(front),
         np.ascontiguousarray(front if closed else back),
         int(col0),
         bool(closed),
         inv_width,
-        np.ascontiguousarray(scales, f32),
-        np.ascontiguousarray(valid, f32),
-        out,
-        numba.get_num_threads(),
     )
-    return out
 
 
 GRAD_SIZE = 3 + 9 + 18  # `_kernel_numba.GRAD_SIZE`, without importing numba
@@ -99,26 +103,11 @@ def point_sums_grad(
 ) -> Float[np.ndarray, "views 30"]:
     """(s0, s1, s2) per view over the point-form faces and their derivatives: 3 sums,
     d s_k / d e (3 x 3, row-major) and d s_k / d w_j (3 x 6). Arguments as `point_sums`."""
-    if idx.shape[1] != 6:
-        raise ValueError(f"the CPU kernel interpolates k = 6 sample views, got k = {idx.shape[1]}")
+    args = _kernel_args(eyes, idx, w, rows, front, back, col0, closed, width)
     import numba
 
     from . import _kernel_numba
 
-    f32 = np.float32
-    out = np.zeros((len(eyes), GRAD_SIZE), f32)
-    inv_width = f32(1e30) if width == 0 else f32(1.0 / width)
-    _kernel_numba.views_grad(
-        np.ascontiguousarray(eyes, f32),
-        np.ascontiguousarray(idx, np.int64),
-        np.ascontiguousarray(w, f32),
-        tuple(np.ascontiguousarray(r, f32) for r in rows),
-        np.ascontiguousarray(front),
-        np.ascontiguousarray(front if closed else back),
-        int(col0),
-        bool(closed),
-        inv_width,
-        out,
-        numba.get_num_threads(),
-    )
+    out = np.zeros((len(eyes), GRAD_SIZE), np.float32)
+    _kernel_numba.views_grad(*args, out, numba.get_num_threads())
     return out

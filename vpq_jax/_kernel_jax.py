@@ -31,19 +31,8 @@ _MAX_MODELS = 8
 
 def register(model) -> np.ndarray:
     """A token (int32 scalar) naming ``model``'s host arrays for the callback."""
-    t, ne = model.point_faces, model.n_exact
-    arrays = (
-        t.n[0],
-        t.n[1],
-        t.n[2],
-        t.c[0],
-        t.c[1],
-        t.c[2],
-        t.inv_nn,
-        model.log_q[ne:],
-        model.front_masks,
-        model.back_masks,
-    )
+    t = model.point_faces
+    arrays = (*model.kernel_rows(), model.front_masks, model.back_masks)
     key = (
         id(t.n),
         id(t.c),

@@ -29,6 +29,31 @@ def _point_form(e0, e1, e2, rows, inv_width, i):
     return num, om * u * (f32(2.0) - u)
 
 
+@nb.njit(fastmath=True, error_model="numpy", cache=True, nogil=True, inline="always")
+def _split_bits(a_i, m_i, k_i, n):
+    """Write each a's mantissa as the float m in [1, 2) into ``m_i`` and its biased exponent
+    E as the float 2^23 + E into ``k_i`` (int32 views of float32 buffers): the bits of
+    2^23 + E are E | 0x4B000000, since integer-to-float conversions would not vectorise."""
+    for i in range(n):
+        m_i[i] = (a_i[i] & 0x7FFFFF) | 0x3F800000
+        k_i[i] = (a_i[i] >> 23) | 0x4B000000
+
+
+@nb.njit(fastmath=True, error_model="numpy", cache=True, nogil=True, inline="always")
+def _log_bits(k_bits, m):
+    """log a from `_split_bits`'s floats: log a = k ln 2 + log m, a = 2^k m, m moved into
+    [sqrt(1/2), sqrt(2)); log m = 2 atanh(s), s = (m - 1) / (m + 1), |s| < 0.172, odd
+    series to s^9 (truncation < 2e-9). Branch-free, so that loops calling it vectorise."""
+    one, half = f32(1.0), f32(0.5)
+    k = k_bits - f32(8388608.0 + 127.0)
+    big = f32(m > SQRT2)
+    m *= one - half * big
+    k += big
+    s = (m - one) / (m + one)
+    z = s * s
+    return k * LN2 + f32(2.0) * s * (one + z * (C3 + z * (C5 + z * (C7 + z * C9))))
+
+
 @nb.njit(fastmath=True, error_model="numpy", cache=True, nogil=True)
 def _view(e, idx, w, rows, front, back, col0, closed, inv_width, scale, valid, bufs, out):
     """The sums (s0, s1, s2, s3) of one eye ``e`` into ``out`` (`_kernel.point_sums`)."""
@@ -39,7 +64,7 @@ def _view(e, idx, w, rows, front, back, col0, closed, inv_width, scale, valid, b
     f0, f1, f2 = front[idx[0]][col0:], front[idx[1]][col0:], front[idx[2]][col0:]
     f3, f4, f5 = front[idx[3]][col0:], front[idx[4]][col0:], front[idx[5]][col0:]
     w0, w1, w2, w3, w4, w5 = w[0], w[1], w[2], w[3], w[4], w[5]
-    one, two, half, tiny = f32(1.0), f32(2.0), f32(0.5), f32(1e-30)
+    one, half, tiny = f32(1.0), f32(0.5), f32(1e-30)
     s0 = f32(0.0)
     s2 = f32(0.0)
     if closed:  # back sides are hidden
@@ -61,25 +86,10 @@ def _view(e, idx, w, rows, front, back, col0, closed, inv_width, scale, valid, b
             a_f[i] = max(a, tiny)
             s0 += a
             s2 += a * lq[i]
-    # log a = k ln 2 + log m, a = 2^k m, m in [sqrt(1/2), sqrt(2)): log m = 2 atanh(s),
-    # s = (m - 1) / (m + 1), |s| < 0.172, odd series to s^9 (truncation < 2e-9)
-    # (the exponent E goes through the float 2^23 + E, whose bits are E | 0x4B000000:
-    # integer-to-float conversions would not vectorise)
-    for i in range(n):
-        m_i[i] = (a_i[i] & 0x7FFFFF) | 0x3F800000
-        k_i[i] = (a_i[i] >> 23) | 0x4B000000
+    _split_bits(a_i, m_i, k_i, n)
     s1 = f32(0.0)
     for i in range(n):
-        k = k_f[i] - f32(8388608.0 + 127.0)
-        m = m_f[i]
-        big = f32(m > SQRT2)  # branch-free, so that the loop vectorises
-        m *= one - half * big
-        k += big
-        s = (m - one) / (m + one)
-        z = s * s
-        lm = two * s * (one + z * (C3 + z * (C5 + z * (C7 + z * C9))))
-        a = a_f[i]
-        s1 += a * (k * LN2 + lm)
+        s1 += a_f[i] * _log_bits(k_f[i], m_f[i])
     out[0], out[1], out[2] = s0, s1, s2
     if scale <= 0:
         out[3] = f32(0.0)
@@ -169,21 +179,11 @@ def _view_grad(e, idx, w, rows, front, back, col0, closed, inv_width, bufs, out)
         a_f[i] = max(a, tiny)
         s0 += a
         s2 += a * lq[i]
-    for i in range(n):
-        m_i[i] = (a_i[i] & 0x7FFFFF) | 0x3F800000
-        k_i[i] = (a_i[i] >> 23) | 0x4B000000
+    _split_bits(a_i, m_i, k_i, n)
     s1 = zero
     for i in range(n):
-        k = k_f[i] - f32(8388608.0 + 127.0)
-        m = m_f[i]
-        big = f32(m > SQRT2)
-        m *= one - half * big
-        k += big
-        s = (m - one) / (m + one)
-        z = s * s
-        lm = two * s * (one + z * (C3 + z * (C5 + z * (C7 + z * C9))))
         a = a_f[i]
-        la = k * LN2 + lm
+        la = _log_bits(k_f[i], m_f[i])
         s1 += a * la
         m_f[i] = (la + one) * f32(a > f32(2e-30))  # d(a log a)/da, 0 where a = 0
     g00 = g01 = g02 = g10 = g11 = g12 = g20 = g21 = g22 = zero

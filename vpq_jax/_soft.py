@@ -166,6 +166,21 @@ class SoftModel(eqx.Module):
             return jnp.abs(omega)
         return smooth_abs(omega, inv_scale * (1.0 / self.width))
 
+    def kernel_rows(self) -> tuple[Array, ...]:
+        """The (point faces,) rows nx, ny, nz, cx, cy, cz, inv_nn, log_q the CPU kernel
+        reads (`_kernel.point_sums`)."""
+        t = self.point_faces
+        return (
+            t.n[0],
+            t.n[1],
+            t.n[2],
+            t.c[0],
+            t.c[1],
+            t.c[2],
+            t.inv_nn,
+            self.log_q[self.n_exact :],
+        )
+
     @property
     def num_faces(self) -> int:
         return int(self.log_q.shape[0])
@@ -452,13 +467,12 @@ def _kernel_sweep(
 ) -> dict[str, Array]:
     """`SoftModel.sweep` with the point-form faces summed by the CPU kernel."""
     e, idx, w, sums, scale = _kernel_inputs(model, eyes, batch_size, "heuristic" in names)
-    t, ne = model.point_faces, model.n_exact
-    rows = (t.n[0], t.n[1], t.n[2], t.c[0], t.c[1], t.c[2], t.inv_nn, model.log_q[ne:])
+    ne = model.n_exact
     point = _kernel.point_sums(
         np.asarray(e),
         np.asarray(idx),
         np.asarray(w),
-        tuple(np.asarray(r) for r in rows),
+        tuple(np.asarray(r) for r in model.kernel_rows()),
         np.asarray(model.front_masks),
         np.asarray(model.back_masks),
         ne,

@@ -164,6 +164,17 @@ def build_model(mesh: Mesh, distance: float = DEFAULT_DISTANCE_FACTOR) -> SoftMo
     return SoftModel.build(mesh, samples=samples, distance_factor=distance)
 
 
+def model_for(mesh: Mesh, model: SoftModel | None, distance: float, note) -> SoftModel:
+    """``model``, checked to be one of ``mesh``; or, if None, the default `build_model`
+    (``note("build")`` first)."""
+    if model is None:
+        note("build")
+        return build_model(mesh, distance)
+    if model.num_faces != mesh.num_faces:
+        raise VPQError(f"model has {model.num_faces} faces but the mesh has {mesh.num_faces}")
+    return model
+
+
 def search_model(model: SoftModel, measure: str, distance: float) -> tuple[SoftModel, str]:
     """The soft model and soft measure name the search optimises for ``measure``."""
     if measure == "vmi":
@@ -290,18 +301,14 @@ def best_view(
     if starts > coarse:
         raise VPQError(f"starts ({starts}) cannot exceed the coarse sweep's {coarse} views")
     lo, hi = distance_bounds(distance)
-    mesh = mesh if isinstance(mesh, Mesh) else load_mesh(mesh)
+    mesh = load_mesh(mesh)
     solver = _minimise.default_solver() if solver is None else solver
     note = progress or (lambda stage: None)
     timings: dict[str, float] = {}
 
     mid = 0.5 * (lo + hi)
     t0 = time.perf_counter()
-    if model is None:
-        note("build")
-        model = build_model(mesh, mid)
-    elif model.num_faces != mesh.num_faces:
-        raise VPQError(f"model has {model.num_faces} faces but the mesh has {mesh.num_faces}")
+    model = model_for(mesh, model, mid, note)
     timings["build"] = time.perf_counter() - t0
     maximise = MAXIMISE[measure]
     sign = -1.0 if maximise else 1.0

@@ -123,6 +123,7 @@ def _model(mesh, args, quiet_label: str):
 def run_best_view(mesh, args, model, tmp: str) -> dict[str, Any]:
     """Best view of ``mesh``; writes best.png, sphere.png and result.json into ``tmp``."""
     import vpq_jax
+    from vpq_jax._cli import _json_lines
     from vpq_jax._plot_views import plot_search
     from vpq_jax._render import save_image, shade
 
@@ -161,6 +162,7 @@ def run_best_view(mesh, args, model, tmp: str) -> dict[str, Any]:
 def run_select(mesh, args, model, tmp: str) -> dict[str, Any]:
     """View selection; writes views.png, kl_curve.png and selection.json into ``tmp``."""
     import vpq_jax
+    from vpq_jax._cli import _json_lines
     from vpq_jax._plot_views import plot_kl_curve, plot_views
     from vpq_jax._progress import Progress
     from vpq_jax._render import shade
@@ -270,9 +272,3 @@ def _job(args, *, best: bool, select: bool) -> int:
     if not args.quiet:
         print(f"done in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     return 0
-
-
-def _json_lines(record):
-    from vpq_jax._cli import _json_lines as lines
-
-    return lines(record)

@@ -21,7 +21,7 @@ import optimistix as optx
 from jaxtyping import Array, Float
 
 from . import _minimise
-from ._best_view import build_model, distance_bounds
+from ._best_view import distance_bounds, model_for
 from ._errors import VPQError, check_int
 from ._exact import exact_view
 from ._measures import kl, mixture_kl, plogq, safe_normalise
@@ -116,8 +116,8 @@ def _refine(model, y0, total, count, bounds, solver, max_steps: int):
         m, t, c, b = args
         return _kl_q(m, (t + _p(m, _eye(m, y, b))) / (c + 1.0)) + _minimise.radial_penalty(y)
 
-    tr = _minimise.minimise(fn, solver, y0, (model, total, count, bounds), max_steps)
-    e = _eye(model, tr.y, bounds)
+    tr = _minimise.minimise_many(fn, solver, y0[None], (model, total, count, bounds), max_steps)
+    e = _eye(model, tr.y[0], bounds)
     return tr, e, _kl_q(model, (total + _p(model, e)) / (count + 1.0))
 
 
@@ -130,7 +130,7 @@ def _joint(model, ys, bounds, solver, max_steps: int):
         pen = jax.vmap(_minimise.radial_penalty)(y).sum()
         return _kl_q(m, mix) + pen
 
-    tr = _minimise.minimise(fn, solver, ys.reshape(-1), (model, bounds), max_steps)
+    tr = _minimise.minimise_many(fn, solver, ys.reshape(1, -1), (model, bounds), max_steps)
     eyes = jax.vmap(lambda yi: _eye(model, yi, bounds))(tr.y.reshape(-1, 3))
     return tr, eyes
 
@@ -196,16 +196,12 @@ def select_views(
     lo, hi = distance_bounds(distance)
     if hi > lo:
         raise VPQError("select_views takes a fixed distance (a number), not a range")
-    mesh = mesh if isinstance(mesh, Mesh) else load_mesh(mesh)
+    mesh = load_mesh(mesh)
     solver = _minimise.default_solver() if solver is None else solver
     note = progress or (lambda stage: None)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    if model is None:
-        note("build")
-        model = build_model(mesh, lo)
-    elif model.num_faces != mesh.num_faces:
-        raise VPQError(f"model has {model.num_faces} faces but the mesh has {mesh.num_faces}")
+    model = model_for(mesh, model, lo, note)
     timings["build"] = time.perf_counter() - t0
 
     dtype = model.center.dtype
@@ -271,7 +267,7 @@ def select_views(
             "exact_before": exact_before,
             "exact_after": exact_after,
             "kept": kept,
-            "steps": int(tr.steps),
+            "steps": int(tr.steps[0]),
             "status": _minimise.status_names(tr.result)[0],
         }
         if kept:

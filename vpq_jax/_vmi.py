@@ -21,7 +21,7 @@ from jaxtyping import Array, Float
 from ._exact import exact_views
 from ._mesh import Mesh
 from ._soft import SoftModel
-from ._viewpoints import sphere_points, viewpoints
+from ._viewpoints import sphere_points
 
 VMI_VIEWS = 162
 
@@ -67,7 +67,7 @@ def exact_reference(
     cache = _EXACT.setdefault(mesh, {})
     key = (round(float(distance_factor), 9), int(resolution))
     if key not in cache:
-        eyes = viewpoints(mesh, sphere_points(VMI_VIEWS, "icosphere"), distance_factor)
+        eyes = reference_eyes(mesh, distance_factor)
         total = np.zeros(mesh.num_faces)
         for view in exact_views(mesh, eyes, resolution=resolution):
             total += view.solid_angles

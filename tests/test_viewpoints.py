@@ -408,7 +408,7 @@ def test_pixel_directions(moved_box, res):
     f = cam.focal
     half = (res - 1) / 2  # offset of the outermost pixel centres, in pixels
     # corner (row 0, col 0) is top-left: -right, +up, at the angle atan(sqrt(2) half / f)
-    assert x[0, 0] <= 0 and y[0, 0] >= 0
+    assert x[0, 0] <= 1e-15 and y[0, 0] >= -1e-15  # (res 1: on the axis, rounding either way)
     np.testing.assert_allclose(np.arccos(z[0, 0]), np.arctan(np.sqrt(2.0) * half / f), atol=1e-7)
     # ray through pixel centre (x, y) is (x, y, f) normalised
     np.testing.assert_allclose(x[0, -1] / z[0, -1], half / f, atol=1e-14)

@@ -1,4 +1,4 @@
-"""The fused numba CPU kernel of the soft sweep (`vpq_jax._kernel`) against the JAX sweep.
+"""The numba CPU kernels of the soft model (`vpq_jax._kernel`, `vpq_jax._host`) against JAX.
 
 Reference: the JAX functions of the same model built in float64 (`SoftModel.sweep`,
 backend="jax"), an independent evaluation of the same formula (the kernel has its own loops,
@@ -45,6 +45,9 @@ CASES = {  # mesh, form, width, closed (closed meshes skip back sides)
     # the degenerate faces' edges make the box and ball count as open
     "box and ball, auto form": (_mixed, "auto", 0.02, False),
     "torus, width 0": (_torus, "point", 0.0, True),
+    # the exact-form kernel (`_kernel_exact_numba`) alone, closed and open
+    "torus, closed, exact form": (_torus, "exact", 0.02, True),
+    "open sphere, exact form": (_open_sphere, "exact", 0.02, False),
 }
 
 
@@ -60,9 +63,10 @@ def test_kernel_sweep_matches_float64_jax_sweep(case):
     model = SoftModel.build(mesh, **opts)
     ref_model = SoftModel.build(mesh, dtype=jnp.float64, **opts)
     assert model._kernel_unusable(jnp.zeros((1, 3), jnp.float32)) is None
-    assert model.num_faces - model.n_exact > 0  # the kernel has faces to sum
-    if form == "auto":
-        assert model.n_exact > 0  # and the JAX part too
+    if form != "exact":
+        assert model.num_faces - model.n_exact > 0  # the point kernel has faces to sum
+    if form != "point":
+        assert model.n_exact > 0  # and the exact-form kernel too
     assert model.closed == closed
     rng = np.random.default_rng(5)
     dirs = rng.normal(size=(96, 3))
@@ -158,3 +162,48 @@ def test_kernel_measures_and_derivatives_match_float64_jax(case):
     np.testing.assert_allclose(np.asarray(grad), ref_g, atol=2e-4 * scale)
     with pytest.raises(ValueError, match="does not compute the heuristic"):
         model.kernel_measures(e32[0], token, ("heuristic",))
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_host_model_sums_and_derivatives_match_float64_jax(case):
+    """`_kernel_jax.model_sums` (every face on the host, `_host.HostModel`: the sample-view
+    weights and their derivatives in numpy, both kernels with their analytic derivatives,
+    chained; what `best_view`'s search optimises) against the JAX measures of the float64
+    model: values, forward-mode Jacobians and reverse-mode gradients, under jit and vmap."""
+    from vpq_jax import _kernel_jax
+    from vpq_jax._soft import finish
+
+    make, form, width, closed = CASES[case]
+    with __import__("warnings").catch_warnings():
+        __import__("warnings").simplefilter("ignore", vq.DegenerateFacesWarning)
+        mesh = vq.load_mesh(make())
+    opts = dict(samples=162, points=6000, form=form, width=width)
+    model = SoftModel.build(mesh, **opts)
+    ref_model = SoftModel.build(mesh, dtype=jnp.float64, **opts)
+    token = _kernel_jax.register_model(model)
+    names = ("entropy", "entropy_background", "kl")
+    coef = (0.3, 0.2, 1.0)
+    center, radius = jnp.asarray(mesh.center, jnp.float32), jnp.float32(mesh.radius)
+
+    def f_host(e):
+        v = finish(_kernel_jax.model_sums(token, (e - center) / radius), names)
+        return sum(c * v[n] for c, n in zip(coef, names, strict=True))
+
+    def f_jax(e, m):
+        v = m.measures(e, names)
+        return sum(c * v[n] for c, n in zip(coef, names, strict=True))
+
+    rng = np.random.default_rng(7)
+    dirs = rng.normal(size=(12, 3))
+    dist = (1.8 + 2.5 * rng.random((12, 1))) * mesh.radius
+    eyes = mesh.center + dist * dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
+    e32, e64 = jnp.asarray(eyes, jnp.float32), jnp.asarray(eyes, jnp.float64)
+    val = jax.jit(jax.vmap(f_host))(e32)
+    ref = jax.vmap(f_jax, in_axes=(0, None))(e64, ref_model)
+    np.testing.assert_allclose(np.asarray(val), np.asarray(ref), rtol=3e-5, atol=1e-5)
+    jac = jax.jit(jax.vmap(jax.jacfwd(f_host)))(e32)
+    grad = jax.jit(jax.vmap(jax.grad(f_host)))(e32)
+    ref_g = np.asarray(jax.vmap(jax.grad(f_jax), in_axes=(0, None))(e64, ref_model))
+    scale = np.abs(ref_g).max()
+    np.testing.assert_allclose(np.asarray(jac), ref_g, atol=2e-4 * scale)
+    np.testing.assert_allclose(np.asarray(grad), ref_g, atol=2e-4 * scale)

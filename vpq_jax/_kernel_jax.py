@@ -103,3 +103,65 @@ def point_sums(model, token, e: Float[Array, "3"], idx: Int[Array, "6"], w: Floa
     the normalised eye ``e`` with the sample views ``idx`` and weights ``w`` of
     `SoftModel._weights`; differentiable in ``e`` and ``w``."""
     return _sums((model.closed, model.width, model.n_exact), token, e, idx, w)
+
+
+# The whole model on the host (`_host.HostModel`), by token: `model_sums` and its JVP need
+# nothing but the token and the eye, so a program calling them does not depend on the mesh
+# (one compilation serves every mesh of a process).
+_MODELS: dict[int, tuple] = {}
+_MODEL_TOKENS: dict[int, int] = {}
+
+
+def register_model(model) -> np.ndarray:
+    """A token (int32 scalar) naming ``model``'s `HostModel` for `model_sums`."""
+    from ._host import HostModel
+
+    key = id(model.front_masks)
+    if key not in _MODEL_TOKENS:
+        if len(_MODELS) >= _MAX_MODELS:
+            del _MODELS[_MODEL_TOKENS.pop(next(iter(_MODEL_TOKENS)))]
+        token = max(_MODELS, default=0) + 1
+        # the model stays referenced with its host views, so that its id stays unique
+        _MODELS[token] = (HostModel.of(model), model)
+        _MODEL_TOKENS[key] = token
+    return np.int32(_MODEL_TOKENS[key])
+
+
+def host_model(model):
+    """The `HostModel` of ``model`` (registered if it was not)."""
+    return _MODELS[int(register_model(model))][0]
+
+
+def _model_host(grad: bool, token, e, active) -> np.ndarray:
+    host = _MODELS[int(np.asarray(token).reshape(-1)[0])][0]
+    e = np.asarray(e)
+    batch = e.shape[:-1]
+    flat = e.reshape(-1, 3)
+    on = np.broadcast_to(np.asarray(active), batch).reshape(-1)
+    out = np.zeros((len(flat), 12 if grad else 3), np.float32)
+    if on.any():  # the eyes of stopped searches are not computed (their results are dropped)
+        out[on] = host.sums_grad(flat[on]) if grad else host.sums(flat[on])[:, :3]
+    return out.reshape(*batch, out.shape[-1])
+
+
+def _model_call(grad: bool, token, e: Array, active) -> Array:
+    shape = jax.ShapeDtypeStruct((12 if grad else 3,), jnp.float32)
+    host = functools.partial(_model_host, grad)
+    return jax.pure_callback(host, shape, token, e, active, vmap_method="expand_dims")
+
+
+@jax.custom_jvp
+def model_sums(token, e: Float[Array, "3"], active=True) -> Float[Array, "3"]:
+    """(s0, s1, s2) over all faces of the model named by ``token`` (`register_model`) at
+    the normalised eye ``e``, computed on the host (`_host.HostModel`); differentiable in
+    ``e`` (forward and reverse mode, vmap: one callback per batch). Where ``active`` (a
+    boolean) is False nothing is computed and the sums are 0 (`_minimise.minimise_many`'s
+    stopped starts)."""
+    return _model_call(False, token, e, active)
+
+
+@model_sums.defjvp
+def _model_sums_jvp(primals, tangents):
+    token, e, active = primals
+    out = _model_call(True, token, e, active)
+    return out[:3], out[3:].reshape(3, 3) @ tangents[1]

@@ -39,6 +39,7 @@ SWEEP_BACKENDS = ("auto", "jax", "kernel")
 DEFAULT_POINTS = 8192
 RAY_BUDGET = 130_000_000  # default samples x points
 FOUR_PI = 4.0 * np.pi
+LOG_FOUR_PI = float(np.log(FOUR_PI))  # a Python float: weakly typed in JAX
 
 
 class SoftModel(eqx.Module):
@@ -342,20 +343,11 @@ class SoftModel(eqx.Module):
         self, eye: Float[Array, "3"], sums: Float[Array, "4"], names: tuple[str, ...]
     ) -> dict[str, Float[Array, ""]]:
         """The measures ``names`` from the sums of `_sums`."""
-        s0, s1, s2, s3 = sums[0], sums[1], sums[2], sums[3]
-        ok = s0 > 0
-        s0s = jnp.where(ok, s0, 1.0)
-        log_s0 = jnp.log(s0s)
-        out = {
-            "entropy": jnp.where(ok, log_s0 - s1 / s0s, 0.0),
-            "kl": jnp.where(ok, s1 / s0s - log_s0 - s2 / s0s, 0.0),
-        }
-        a0 = jnp.maximum(FOUR_PI - s0, 0.0)
-        out["entropy_background"] = jnp.log(FOUR_PI) - (s1 + plogq(a0, a0)) / FOUR_PI
+        out = finish(sums[:3], tuple(n for n in names if n != "heuristic"))
         if "heuristic" in names:
             # Eq. 1: fraction of the faces seen + projected area / image area
             _, omega_img = self._pixel_scale(eye)
-            out["heuristic"] = s3 / self.valid.sum() + s0 / omega_img
+            out["heuristic"] = sums[3] / self.valid.sum() + sums[0] / omega_img
         return {k: out[k] for k in names}
 
     def measure(self, eye: Float[Array, "3"], name: str = "kl") -> Float[Array, ""]:
@@ -375,17 +367,21 @@ class SoftModel(eqx.Module):
         a few batch_size x faces temporaries whatever the number of views.
 
         backend: "jax" runs the jitted JAX functions (`jax.lax.map` over batches of
-        ``batch_size`` views; any device and dtype); "kernel" sums the point-form faces in
-        the fused numba CPU kernel of `vpq_jax._kernel` (the same formula, ~2x faster on
-        CPU, forward only) and the rest in JAX; "auto" (default) takes the kernel wherever
-        it applies (arrays on CPU, float32, k = 6, numba importable, eyes not traced) and
-        JAX otherwise. The two agree to float32 rounding (tests/test_kernel.py).
+        ``batch_size`` views; any device and dtype); "kernel" computes the sums over faces
+        on the host (`vpq_jax._host`: numpy and the numba CPU kernels of `_kernel`, the
+        same formulas, ~2x faster on CPU, forward only, and no per-mesh XLA program to
+        compile); "auto" (default) takes the kernel wherever it applies (arrays on CPU,
+        float32, k = 6, numba importable, eyes not traced) and JAX otherwise. The two
+        agree to float32 rounding (tests/test_kernel.py).
         """
+        if not isinstance(eyes, jax.core.Tracer):
+            eyes = np.asarray(eyes, self.center.dtype)  # checked on the host: no programs
+            if eyes.ndim == 2 and eyes.shape[1] == 3 and not np.isfinite(eyes).all():
+                bad = int((~np.isfinite(eyes)).sum())
+                raise ValueError(f"eyes contain NaN or inf: {bad} values")
         eyes = jnp.asarray(eyes, self.center.dtype)
         if eyes.ndim != 2 or eyes.shape[1] != 3:
             raise ValueError(f"eyes must have shape (views, 3), got {eyes.shape}")
-        if not isinstance(eyes, jax.core.Tracer) and not bool(jnp.isfinite(eyes).all()):
-            raise ValueError(f"eyes contain NaN or inf: {int((~jnp.isfinite(eyes)).sum())} values")
         names = tuple(names)
         _check_names(names)
         if backend not in SWEEP_BACKENDS:
@@ -394,7 +390,7 @@ class SoftModel(eqx.Module):
             return _sweep(self, eyes, int(batch_size), names)
         reason = self._kernel_unusable(eyes)
         if reason is None:
-            return _kernel_sweep(self, eyes, int(batch_size), names)
+            return _kernel_sweep(self, eyes, names)
         if backend == "kernel":
             raise ValueError(f"backend='kernel' cannot be used here: {reason}")
         return _sweep(self, eyes, int(batch_size), names)
@@ -413,6 +409,30 @@ class SoftModel(eqx.Module):
         if not _kernel.available():
             return "numba is not installed"
         return None
+
+
+def finish(sums: Float[Array, "3 ..."], names: tuple[str, ...], xp=jnp) -> dict[str, Array]:
+    """Entropy, KL and entropy with background (those in ``names``) from the sums over faces
+    s0 = sum a_i, s1 = sum a_i log a_i and s2 = sum a_i log q_i: with p_i = a_i / s0,
+    H = log s0 - s1 / s0, KL = s1 / s0 - log s0 - s2 / s0; with a_0 = 4 pi - s0 over 4 pi,
+    H_0 = log 4 pi - (s1 + a_0 log a_0) / 4 pi. Both are 0 when nothing is seen (s0 = 0),
+    with finite gradients there (double `where`). ``xp``: `jax.numpy` (default), or `numpy`
+    for sums computed on the host (no XLA program to compile)."""
+    s0, s1, s2 = sums[0], sums[1], sums[2]
+    ok = s0 > 0
+    s0s = xp.where(ok, s0, 1.0)
+    log_s0 = xp.log(s0s)
+    out = {}
+    if "entropy" in names:
+        out["entropy"] = xp.where(ok, log_s0 - s1 / s0s, 0.0)
+    if "kl" in names:
+        out["kl"] = xp.where(ok, s1 / s0s - log_s0 - s2 / s0s, 0.0)
+    if "entropy_background" in names:
+        a0 = xp.maximum(FOUR_PI - s0, 0.0)
+        seen = a0 > 0
+        a0_log_a0 = xp.where(seen, a0 * xp.log(xp.where(seen, a0, 1.0)), 0.0)  # plogq
+        out["entropy_background"] = LOG_FOUR_PI - (s1 + a0_log_a0) / FOUR_PI
+    return out
 
 
 def sample_directions(m: int) -> Float[np.ndarray, "m 3"]:
@@ -438,50 +458,20 @@ def _check_names(names: tuple[str, ...]) -> None:
         raise ValueError(f"unknown measure(s) {bad}: use names from {SOFT_MEASURES}")
 
 
-@eqx.filter_jit
-def _kernel_inputs(
-    model: SoftModel, eyes: Array, batch_size: int, heuristic: bool
-) -> tuple[Array, ...]:
-    """Per eye: the normalised eye, its sample views and weights, the sums over the
-    exact-form faces and the heuristic's pixel scale (0 if not needed)."""
-    groups = model._groups()[:1]
-
-    def one(eye):
-        idx, w = model._weights(eye)
-        sums = model._sums(eye, model._parts(eye, groups=groups), groups, heuristic)
-        scale = model._pixel_scale(eye)[0] if heuristic else jnp.zeros((), sums.dtype)
-        return model.local(eye), idx, w, sums, scale
-
-    return jax.lax.map(one, eyes, batch_size=batch_size)
-
-
-@eqx.filter_jit
-def _kernel_finish(
-    model: SoftModel, eyes: Array, sums: Array, names: tuple[str, ...]
-) -> dict[str, Array]:
-    return jax.vmap(lambda e, s: model._finish(e, s, names))(eyes, sums)
-
-
-def _kernel_sweep(
-    model: SoftModel, eyes: Array, batch_size: int, names: tuple[str, ...]
-) -> dict[str, Array]:
-    """`SoftModel.sweep` with the point-form faces summed by the CPU kernel."""
-    e, idx, w, sums, scale = _kernel_inputs(model, eyes, batch_size, "heuristic" in names)
-    ne = model.n_exact
-    point = _kernel.point_sums(
-        np.asarray(e),
-        np.asarray(idx),
-        np.asarray(w),
-        tuple(np.asarray(r) for r in model.kernel_rows()),
-        np.asarray(model.front_masks),
-        np.asarray(model.back_masks),
-        ne,
-        model.closed,
-        model.width,
-        np.asarray(scale),
-        np.asarray(model.valid[ne:]),
-    )
-    return _kernel_finish(model, eyes, sums + jnp.asarray(point), names)
+def _kernel_sweep(model: SoftModel, eyes: Array, names: tuple[str, ...]) -> dict[str, Array]:
+    """`SoftModel.sweep` on the host (`_host.HostModel`: numpy and the numba kernels; the
+    measures from the sums by `finish` in numpy): no XLA program is compiled or run."""
+    host = _kernel_jax.host_model(model)
+    c, r = np.asarray(model.center, np.float64), float(model.radius)
+    e = (np.asarray(eyes, np.float64) - c) / r
+    ee = np.einsum("ij,ij->i", e, e)
+    omega_img = 4.0 * np.arcsin(np.minimum(1.0 / ee, 1.0))  # as `_pixel_scale`
+    scales = model.resolution**2 / omega_img if "heuristic" in names else None
+    sums = host.sums(e, scales).astype(np.float64).T
+    out = finish(sums[:3], names, xp=np)
+    if "heuristic" in names:  # as `_finish`
+        out["heuristic"] = sums[3] / host.valid.sum() + sums[0] / omega_img
+    return {k: jnp.asarray(out[k], model.center.dtype) for k in names}
 
 
 @eqx.filter_jit

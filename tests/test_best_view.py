@@ -219,20 +219,22 @@ def test_model_of_another_mesh(cube, two_boxes) -> None:
         vq.best_view(two_boxes[0], model=cube[1])
 
 
-def test_kernel_search_matches_the_jax_search(monkeypatch) -> None:
-    """The search through the CPU kernel callback (used from `KERNEL_MIN_FACES` point-form
-    faces; lowered here to take it on a small mesh) finds the same optimum as the pure
-    JAX search: a non-convex blob, all faces in the point form."""
+@pytest.mark.parametrize("form", ["point", "exact"])
+def test_host_search_matches_the_jax_search(monkeypatch, form) -> None:
+    """The search with every face on the host (`_kernel_jax.model_sums`: numpy and the
+    numba kernels, the default on CPU in float32) finds the same optimum as the pure JAX
+    search (forced here by making the kernels unusable): a non-convex blob, all faces in
+    the point form, then all in the exact form."""
     pytest.importorskip("numba")
     blob = trimesh.creation.icosphere(subdivisions=4)
     v = blob.vertices
     blob.vertices = v * (1.0 + 0.25 * np.sin(3 * v[:, :1]) * np.cos(2 * v[:, 1:2]))
     mesh = vq.load_mesh(blob)
-    model = vq.SoftModel.build(mesh, samples=642, form="point")
-    assert model.n_exact == 0
-    ref = vq.best_view(mesh, "kl", model=model, starts=8)
-    monkeypatch.setattr(_best_view, "KERNEL_MIN_FACES", 0)
+    model = vq.SoftModel.build(mesh, samples=642, form=form)
+    assert model.n_exact == (0 if form == "point" else mesh.num_faces)
     got = vq.best_view(mesh, "kl", model=model, starts=8)
+    monkeypatch.setattr(vq.SoftModel, "_kernel_unusable", lambda self, eyes: "forced")
+    ref = vq.best_view(mesh, "kl", model=model, starts=8)
     np.testing.assert_allclose(got.start_eyes, ref.start_eyes)
     np.testing.assert_allclose(got.final_values, ref.final_values, rtol=1e-3, atol=1e-4)
     assert got.exact_value == pytest.approx(ref.exact_value, rel=1e-3)

@@ -5,7 +5,11 @@ re-scoring of the best candidates.
    ``separation`` apart, are the starts (a cube has flat local minima at edge-on views, so
    a single start is not enough).
 2. All starts are optimised together (`jax.vmap`) with an optimistix minimiser on the
-   pole-free parameterisation of `_minimise`.
+   pole-free parameterisation of `_minimise`. On CPU in float32 (the default) the sums over
+   faces and their derivatives come from the host (`_kernel_jax.model_sums`: numpy and the
+   numba kernels), so the compiled program is the optimiser alone, the same for every
+   mesh; it is compiled in a thread while the coarse sweep runs. Elsewhere (GPU, float64,
+   the heuristic's surrogate) the whole soft model is one JAX program.
 3. The ``rescore`` best distinct end points, plus the best coarse sample, are rendered with
    the exact pass (`exact_view`); the best exact value wins. So the answer is never worse,
    in the exact measure, than the best coarse sample.
@@ -14,6 +18,7 @@ re-scoring of the best candidates.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from collections.abc import Callable
 
@@ -29,8 +34,8 @@ from ._errors import VPQError, check_int
 from ._exact import ExactView, exact_view
 from ._measures import kl
 from ._mesh import Mesh, load_mesh
-from ._soft import DEFAULT_POINTS, SoftModel
-from ._sweep import MAXIMISE, view_measures
+from ._soft import DEFAULT_POINTS, SoftModel, finish
+from ._sweep import MAXIMISE, compile_scores, view_measures
 from ._viewpoints import DEFAULT_DISTANCE_FACTOR, sphere_points
 
 MEASURES = ("kl", "entropy", "entropy_background", "heuristic", "vmi")
@@ -41,12 +46,9 @@ MEASURES = ("kl", "entropy", "entropy_background", "heuristic", "vmi")
 # best of 642 exact views, better than it for KL; the build takes 5-8 s instead of 21 s.
 SEARCH_RAY_BUDGET = 40_000_000
 SEARCH_MIN_SAMPLES = 300
-# The search (and its coarse sweep) sums point-form faces in the CPU kernel (a host callback,
-# `_kernel_jax`; the sweep's `_kernel`) only from this many of them: there it runs ~3x faster
-# than XLA's program (lucy: 0.7 against 2.2 s for 16 starts); below, the two run alike
-# (chair: 0.13 against 0.14 s), and the pure XLA programs have the advantage that JAX's
-# persistent compilation cache keeps them (a program with a host callback is compiled
-# again in every process) and that numba is not imported.
+# The camera path (`_path`) sums point-form faces in the CPU kernel (a host callback,
+# `_kernel_jax.point_sums`) only from this many of them: there it runs ~3x faster than XLA's
+# program (lucy: 0.7 against 2.2 s for 16 starts); below, the two run alike.
 KERNEL_MIN_FACES = 20_000
 
 
@@ -194,32 +196,104 @@ def _program(name: str, sign: float) -> tuple[tuple[str, ...], np.ndarray]:
 
 
 @eqx.filter_jit
-def _search(model, y0s, bounds, coef, solver, names: tuple[str, ...], max_steps: int, token=None):
+def _search(model, y0s, bounds, coef, solver, names: tuple[str, ...], max_steps: int):
     """All starts optimised together (`_minimise.minimise_many`: the solver's step under
-    `jax.vmap`). With a ``token`` (`_kernel_jax.register`), the point-form faces go
-    through the CPU kernel."""
+    `jax.vmap`) on the JAX soft model (any device and dtype; the heuristic)."""
 
     def fn(y, args):
-        m, b, c, tok = args
-        e = _minimise.eye(y, m.center, m.radius, b)
-        vals = m.measures(e, names) if tok is None else m.kernel_measures(e, tok, names)
+        m, b, c = args
+        vals = m.measures(_minimise.eye(y, m.center, m.radius, b), names)
         return sum(c[i] * vals[n] for i, n in enumerate(names)) + _minimise.radial_penalty(y)
 
-    args = (model, bounds, coef, token)
-    traces = _minimise.minimise_many(fn, solver, y0s, args, max_steps)
+    traces = _minimise.minimise_many(fn, solver, y0s, (model, bounds, coef), max_steps)
     eyes = jax.vmap(lambda p: _minimise.eye(p, model.center, model.radius, bounds))
     return traces, eyes(traces.y), jax.vmap(eyes)(traces.path)
 
 
+# XLA's backend optimisation level for the host search's program: at 0 XLA compiled
+# optimistix's BFGS loop around a host callback in 0.52 against 0.71-0.77 s, and the program
+# runs in milliseconds either way (its time goes into the callbacks).
+FAST_COMPILE = {"xla_backend_optimization_level": 0, "xla_cpu_use_fusion_emitters": False}
+
+
+@functools.partial(
+    jax.jit, static_argnames=("solver", "names", "max_steps"), compiler_options=FAST_COMPILE
+)
+def _search_host(
+    center, radius, y0s, bounds, coef, token, solver, names: tuple[str, ...], max_steps: int
+):
+    """`_search` with the sums over faces on the host (`_kernel_jax.model_sums`, CPU,
+    float32): the program holds the optimiser and a few scalar operations, none of the
+    mesh's arrays, so it compiles in ~1 s and serves every mesh (same starts and steps).
+    ``solver`` is static (optimistix minimisers are hashable modules of floats)."""
+
+    def fn(y, args):
+        (b, c, tok), active = args
+        e = _minimise.distance(y, b) * _minimise.direction(y)  # normalised frame
+        vals = finish(_kernel_jax.model_sums(tok, e, active), names)
+        return sum(c[i] * vals[n] for i, n in enumerate(names)) + _minimise.radial_penalty(y)
+
+    args = (bounds, coef, token)
+    traces = _minimise.minimise_many(fn, solver, y0s, args, max_steps, pass_active=True)
+    eyes = jax.vmap(lambda p: _minimise.eye(p, center, radius, bounds))
+    return traces, eyes(traces.y), jax.vmap(eyes)(traces.path)
+
+
+class _Background:
+    """A context that makes calls one after another in a thread; `wait(i)` waits for the
+    i-th. Errors are left to the same calls in the foreground (which then compile again
+    and raise).
+
+    Python's cyclic garbage collector is paused inside the context: JAX registers a
+    callback on every collection (`xla_client._xla.collect_garbage`) that waits while XLA
+    compiles, so any allocation-heavy work in the foreground (importing numba, numpy) sat
+    idle until the background compilation ended (seen: 1.6 s). Reference counting still
+    frees memory meanwhile; the collector is back on at the end (and collects then)."""
+
+    def __init__(self, calls: list[Callable[[], object]]):
+        self._calls = calls
+
+    def __enter__(self) -> _Background:
+        import gc
+        import threading
+
+        self._gc = gc.isenabled()
+        gc.disable()
+        self._done = [threading.Event() for _ in self._calls]
+
+        def run():
+            for call, done in zip(self._calls, self._done, strict=True):
+                try:
+                    call()
+                except Exception:  # noqa: BLE001, S110
+                    pass  # the same call in the foreground reports it
+                done.set()
+
+        threading.Thread(target=run, name="vpq-compile", daemon=True).start()
+        return self
+
+    def wait(self, i: int) -> None:
+        if i < len(self._done):
+            self._done[i].wait()
+
+    def __exit__(self, *exc) -> None:
+        import gc
+
+        for done in self._done:
+            done.wait()
+        if self._gc:
+            gc.enable()
+
+
 def soft_values(model: SoftModel, eyes: np.ndarray, name: str, pad: np.ndarray) -> np.ndarray:
-    """Soft ``name`` at ``eyes``, swept together with rows of ``pad`` up to ``len(pad)``
-    eyes, so that the sweep compiled for the coarse sweep is reused (no new shapes)."""
+    """Soft ``name`` at ``eyes``. Swept on the host if it can be (nothing to compile);
+    else together with rows of ``pad`` up to ``len(pad)`` eyes, so that the JAX sweep
+    compiled for the coarse sweep is reused (no new shapes)."""
     n = len(eyes)
+    if model._kernel_unusable(jnp.zeros((1, 3))) is None:
+        return np.asarray(model.sweep(eyes, names=(name,))[name])
     batch = np.concatenate([eyes, pad[: max(len(pad) - n, 0)]])
-    backend = "auto" if model.num_faces - model.n_exact >= KERNEL_MIN_FACES else "jax"
-    out = model.sweep(jnp.asarray(batch, model.center.dtype), names=(name,), backend=backend)
-    out = out[name]
-    return np.asarray(out)[:n]
+    return np.asarray(model.sweep(batch, names=(name,))[name])[:n]
 
 
 def pick_separated(
@@ -316,53 +390,61 @@ def best_view(
     note("starts")
     t0 = time.perf_counter()
     smodel, name = search_model(model, measure, mid)
-    dirs = sphere_points(int(coarse))
-    coarse_eyes = mesh.center + mid * mesh.radius * dirs
-    backend = "auto" if smodel.num_faces - smodel.n_exact >= KERNEL_MIN_FACES else "jax"
-    values = np.asarray(
-        smodel.sweep(jnp.asarray(coarse_eyes, model.center.dtype), names=(name,), backend=backend)[
-            name
-        ]
-    )
-    sep = 2.0 * np.sqrt(4.0 * np.pi / coarse) if separation is None else float(separation)
-    picked = pick_separated(dirs, sign * values, int(starts), sep)
-    timings["starts"] = time.perf_counter() - t0
-
-    note("optimise")
-    t0 = time.perf_counter()
     dtype = model.center.dtype
-    s0 = 0.0  # the middle of the distance range
-    y0s = _minimise.initial(jnp.asarray(dirs[picked], dtype), hi > lo, s0)
     bounds = jnp.asarray([lo, hi], dtype)
     names, coef = _program(name, sign)
     coef = jnp.asarray(coef, dtype)
-    usable = (
-        smodel._kernel_unusable(y0s) is None
-        and "heuristic" not in names
-        and smodel.num_faces - smodel.n_exact >= KERNEL_MIN_FACES
-    )
-    token = _kernel_jax.register(smodel) if usable else None
-    traces, ends, paths = _search(smodel, y0s, bounds, coef, solver, names, int(max_steps), token)
-    ends = np.asarray(ends, np.float64)
-    final_values = soft_values(smodel, ends, name, coarse_eyes)
-    timings["optimise"] = time.perf_counter() - t0
+    p = 4 if hi > lo else 3
+    host = smodel._kernel_unusable(jnp.zeros((1, 3))) is None and "heuristic" not in names
+    token = _kernel_jax.register_model(smodel) if host else None
+    # compile the search and the exact scores while the coarse sweep runs (XLA compiles
+    # without the GIL; the sweep is numba's); the calls below then find them compiled
+    search_args = (smodel.center, smodel.radius, jnp.zeros((int(starts), p), dtype), bounds)
+    search_args += (coef, token, solver, names, int(max_steps))
+    calls = [lambda: compile_scores(mesh)]
+    if host:
+        calls.insert(0, lambda: _search_host.lower(*search_args).compile())
+    with _Background(calls) as compiling:  # the search's program first, then the scores'
+        dirs = sphere_points(int(coarse))
+        coarse_eyes = mesh.center + mid * mesh.radius * dirs
+        values = np.asarray(smodel.sweep(coarse_eyes, names=(name,))[name])
+        sep = 2.0 * np.sqrt(4.0 * np.pi / coarse) if separation is None else float(separation)
+        picked = pick_separated(dirs, sign * values, int(starts), sep)
+        timings["starts"] = time.perf_counter() - t0
 
-    note("rescore")
-    t0 = time.perf_counter()
-    ok = np.isfinite(final_values) & np.all(np.isfinite(ends), axis=1)
-    end_dirs = ends - mesh.center
-    end_dirs /= np.linalg.norm(end_dirs, axis=1, keepdims=True)
-    score = np.where(ok, sign * final_values, np.inf)
-    best = pick_separated(end_dirs, score, int(rescore), np.radians(0.5))
-    best = best[ok[best]]
-    cand = np.concatenate([ends[best], coarse_eyes[picked[:1]]])
-    scored = []
-    for e in cand:
-        view = exact_view(mesh, e, resolution=resolution)
-        scored.append((*exact_value(mesh, view, measure, mid, resolution), view))
-    exact_vals = np.array([s[0] for s in scored])
-    win = int(np.argmax(exact_vals) if maximise else np.argmin(exact_vals))
-    timings["rescore"] = time.perf_counter() - t0
+        note("optimise")
+        t0 = time.perf_counter()
+        s0 = 0.0  # the middle of the distance range
+        y0s = _minimise.initial(jnp.asarray(dirs[picked], dtype), hi > lo, s0)
+        if host:
+            compiling.wait(0)
+            traces, ends, paths = _search_host(
+                smodel.center, smodel.radius, y0s, bounds, coef, token, solver, names,
+                int(max_steps),
+            )  # fmt: skip
+        else:
+            traces, ends, paths = _search(smodel, y0s, bounds, coef, solver, names, int(max_steps))
+        ends = np.asarray(ends, np.float64)
+        final_values = soft_values(smodel, ends, name, coarse_eyes)
+        timings["optimise"] = time.perf_counter() - t0
+
+        note("rescore")
+        t0 = time.perf_counter()
+        ok = np.isfinite(final_values) & np.all(np.isfinite(ends), axis=1)
+        end_dirs = ends - mesh.center
+        end_dirs /= np.linalg.norm(end_dirs, axis=1, keepdims=True)
+        score = np.where(ok, sign * final_values, np.inf)
+        best = pick_separated(end_dirs, score, int(rescore), np.radians(0.5))
+        best = best[ok[best]]
+        cand = np.concatenate([ends[best], coarse_eyes[picked[:1]]])
+        compiling.wait(len(calls) - 1)
+        scored = []
+        for e in cand:
+            view = exact_view(mesh, e, resolution=resolution)
+            scored.append((*exact_value(mesh, view, measure, mid, resolution), view))
+        exact_vals = np.array([s[0] for s in scored])
+        win = int(np.argmax(exact_vals) if maximise else np.argmin(exact_vals))
+        timings["rescore"] = time.perf_counter() - t0
 
     eye = cand[win]
     rel = eye - mesh.center

@@ -21,6 +21,7 @@ from typing import Any
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Float, Int
 
@@ -85,7 +86,7 @@ class Trace(eqx.Module):
 
 def status_names(results: optx.RESULTS) -> list[str]:
     """Readable names of a batch of optimistix statuses ("successful", "max_steps", ...)."""
-    codes = jnp.atleast_1d(results._value)
+    codes = np.atleast_1d(np.asarray(results._value))  # host: iterating a jax array compiles
     names = {
         int(optx.RESULTS.successful._value): "successful",
         int(optx.RESULTS.nonlinear_max_steps_reached._value): "max_steps",
@@ -106,6 +107,7 @@ def minimise_many(
     args: Any,
     max_steps: int,
     options: dict | None = None,
+    pass_active: bool = False,
 ) -> Trace:
     """Minimise ``fn(y, args)`` from every row of ``y0s`` with ``solver``, recording the
     iterates: one loop whose body is the solver's step under `jax.vmap`, finished starts
@@ -117,30 +119,42 @@ def minimise_many(
     is reported in ``result``, never raised, so that one bad start does not stop the
     others. Differentiating through it is not supported. The objective is not evaluated
     at the end (that would compile it once more): callers score the end points themselves.
-    Every field of the returned `Trace` has a leading axis of starts."""
+    Every field of the returned `Trace` has a leading axis of starts.
+
+    ``pass_active``: ``fn`` gets ``(args, active)``, ``active`` a boolean scalar per start
+    that is False once the start has stopped (its steps are computed, under vmap, and
+    thrown away), so that an objective evaluated on the host can skip it."""
     options = FORWARD if options is None else options
     tags = frozenset()
 
     def fn_aux(y, a):
         return jnp.asarray(fn(y, a)), None
 
+    def full(active):
+        return (args, active) if pass_active else args
+
     f_struct = jax.ShapeDtypeStruct((), y0s.dtype)
-    states0 = jax.vmap(lambda y: solver.init(fn_aux, y, args, options, f_struct, None, tags))(y0s)
+    on = jnp.ones(y0s.shape[0], bool)
+
+    def init(y, a):
+        return solver.init(fn_aux, y, full(a), options, f_struct, None, tags)
+
+    states0 = jax.vmap(init)(y0s, on)
     dynamic0, static = eqx.partition(states0, eqx.is_array)
 
-    def stop(y, state):
-        done, result = solver.terminate(fn_aux, y, args, options, state, tags)
+    def stop(y, state, a):
+        done, result = solver.terminate(fn_aux, y, full(a), options, state, tags)
         return done, optx.RESULTS.where(jnp.all(jnp.isfinite(y)), result, optx.RESULTS.nonfinite)
 
-    def step(y, state):
-        y, state, _ = solver.step(fn_aux, y, args, options, state, tags)
+    def step(y, state, a):
+        y, state, _ = solver.step(fn_aux, y, full(a), options, state, tags)
         return y, state
 
     def running(steps, done, result):
         return (~done) & (result == optx.RESULTS.successful) & (steps < max_steps)
 
     n = y0s.shape[0]
-    done0, result0 = jax.vmap(stop)(y0s, states0)
+    done0, result0 = jax.vmap(stop)(y0s, states0, on)
     path0 = jnp.broadcast_to(y0s[:, None], (n, max_steps + 1, y0s.shape[1]))
     rows = jnp.arange(max_steps + 1)
 
@@ -151,8 +165,8 @@ def minimise_many(
     def body(carry):
         y, steps, dynamic, done, result, path = carry
         active = running(steps, done, result)
-        new_y, new_state = jax.vmap(step)(y, eqx.combine(static, dynamic))
-        new_done, new_result = jax.vmap(stop)(new_y, new_state)
+        new_y, new_state = jax.vmap(step)(y, eqx.combine(static, dynamic), active)
+        new_done, new_result = jax.vmap(stop)(new_y, new_state, active)
 
         def keep(new, old):
             return jnp.where(active.reshape((n,) + (1,) * (new.ndim - 1)), new, old)
@@ -173,8 +187,8 @@ def minimise_many(
     result = _where((result == optx.RESULTS.successful) & ~done, limit, result)
     state = eqx.combine(static, dynamic)
 
-    def post(y, state, result):
-        return solver.postprocess(fn_aux, y, None, args, options, state, tags, result)[0]
+    def post(y, state, result, a):
+        return solver.postprocess(fn_aux, y, None, full(a), options, state, tags, result)[0]
 
-    y = jax.vmap(post)(y, state, result)
+    y = jax.vmap(post)(y, state, result, on)
     return Trace(y=y, steps=steps, result=result, path=path)

@@ -33,6 +33,16 @@ def _scores(sa, background, counts, num_pixels, areas, valid):
     }
 
 
+def compile_scores(mesh: Mesh) -> None:
+    """Compile `view_measures`'s program for ``mesh``'s face count ahead of its first
+    view (`best_view` does it in a thread while its search runs)."""
+    f = mesh.num_faces
+    zeros = np.zeros(f)
+    _scores.lower(
+        zeros, np.asarray(0.0), np.zeros(f, np.int64), 1.0, mesh.face_areas, ~mesh.degenerate
+    ).compile()
+
+
 def view_measures(mesh: Mesh, view: ExactView) -> dict[str, float]:
     """Entropy, entropy with background, KL, heuristic and visible-face count of one view."""
     out = _scores(

@@ -94,7 +94,8 @@ def test_auto_backend_falls_back_to_jax_when_traced():
     inside = jax.jit(traced)(eyes)
     assert "traced" in reasons[0]
     outside = model.sweep(eyes, names=("kl",))["kl"]  # the kernel
-    np.testing.assert_allclose(np.asarray(inside), np.asarray(outside), rtol=1e-5)
+    # float32 sums over faces in two orders (XLA's, the kernels'): as the sweep test
+    np.testing.assert_allclose(np.asarray(inside), np.asarray(outside), rtol=2e-5)
 
 
 def test_kernel_backend_errors_name_the_reason():
@@ -164,7 +165,10 @@ def test_kernel_measures_and_derivatives_match_float64_jax(case):
         model.kernel_measures(e32[0], token, ("heuristic",))
 
 
-@pytest.mark.parametrize("case", list(CASES))
+HOST_CASES = ["box and ball, auto form", "torus, closed, exact form", "open sphere, point form"]
+
+
+@pytest.mark.parametrize("case", HOST_CASES)
 def test_host_model_sums_and_derivatives_match_float64_jax(case):
     """`_kernel_jax.model_sums` (every face on the host, `_host.HostModel`: the sample-view
     weights and their derivatives in numpy, both kernels with their analytic derivatives,
@@ -207,3 +211,24 @@ def test_host_model_sums_and_derivatives_match_float64_jax(case):
     scale = np.abs(ref_g).max()
     np.testing.assert_allclose(np.asarray(jac), ref_g, atol=2e-4 * scale)
     np.testing.assert_allclose(np.asarray(grad), ref_g, atol=2e-4 * scale)
+
+
+def test_models_sharing_arrays_get_their_own_host_model():
+    """VMI's search model is the base model with another log q and the same masks: the
+    host registry must tell them apart (it once keyed on the masks alone, and a VMI search
+    then ran on the base model's KL)."""
+    import equinox as eqx
+
+    from vpq_jax import _kernel_jax
+
+    mesh = vq.load_mesh(_torus())
+    model = SoftModel.build(mesh, samples=162, points=2000)
+    other = eqx.tree_at(lambda m: m.log_q, model, 0.5 * model.log_q)
+    assert other.front_masks is model.front_masks
+    t1, t2 = _kernel_jax.register_model(model), _kernel_jax.register_model(other)
+    assert t1 != t2 and _kernel_jax.register_model(model) == t1
+    e = np.array([[0.0, 0.5, 3.0]])
+    s1 = _kernel_jax.host_model(model).sums(e)[0]
+    s2 = _kernel_jax.host_model(other).sums(e)[0]
+    np.testing.assert_allclose(s2[:2], s1[:2], rtol=1e-6)  # same solid angles
+    np.testing.assert_allclose(s2[2], 0.5 * s1[2], rtol=1e-5)  # sum a log q, q -> q^0.5

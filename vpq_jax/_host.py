@@ -43,7 +43,9 @@ def weights(
     eyes = np.asarray(eyes, np.float64)
     norm = np.linalg.norm(eyes, axis=1, keepdims=True)
     u = eyes / norm
-    sims = u @ dirs.T
+    # einsum, not matmul: BLAS may split the sums differently with the thread count, and
+    # a batch worker (1 CPU) must get the eyes this process gets (tests/test_batch.py)
+    sims = np.einsum("vi,mi->vm", u, dirs)
     top = np.argpartition(-sims, K, axis=1)[:, : K + 1]
     order = np.argsort(-np.take_along_axis(sims, top, axis=1), axis=1, kind="stable")
     idx = np.take_along_axis(top, order, axis=1)
@@ -59,7 +61,7 @@ def weights(
     dw_du = (draw * total[..., None] - raw[..., None] * dtotal) / (LEVELS * total[..., None] ** 2)
     # d u / d e = (I - u u^T) / |e|
     proj = (np.eye(3)[None] - u[:, :, None] * u[:, None, :]) / norm[..., None]
-    dw = dw_du @ proj
+    dw = np.einsum("vji,vik->vjk", dw_du, proj)
     return np.ascontiguousarray(idx[:, :K]), w.astype(np.float32), dw
 
 
@@ -157,7 +159,7 @@ class HostModel:
             )  # fmt: skip
         je = raw[:, 3:12].reshape(n, 3, 3)
         jw = raw[:, 12:30].reshape(n, 3, K)
-        jac = je + jw @ dw
+        jac = je + np.einsum("vkj,vji->vki", jw, dw)
         return np.concatenate([raw[:, :3], jac.reshape(n, 9)], axis=1).astype(np.float32)
 
 

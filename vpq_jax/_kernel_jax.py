@@ -109,14 +109,16 @@ def point_sums(model, token, e: Float[Array, "3"], idx: Int[Array, "6"], w: Floa
 # nothing but the token and the eye, so a program calling them does not depend on the mesh
 # (one compilation serves every mesh of a process).
 _MODELS: dict[int, tuple] = {}
-_MODEL_TOKENS: dict[int, int] = {}
+_MODEL_TOKENS: dict[tuple[int, ...], int] = {}
 
 
 def register_model(model) -> np.ndarray:
     """A token (int32 scalar) naming ``model``'s `HostModel` for `model_sums`."""
     from ._host import HostModel
 
-    key = id(model.front_masks)
+    # every array `HostModel.of` reads: models can share some (VMI's search model is the
+    # base model with another log_q, and the same masks)
+    key = tuple(id(a) for a in jax.tree.leaves(model))
     if key not in _MODEL_TOKENS:
         if len(_MODELS) >= _MAX_MODELS:
             del _MODELS[_MODEL_TOKENS.pop(next(iter(_MODEL_TOKENS)))]

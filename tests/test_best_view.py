@@ -185,9 +185,14 @@ def test_other_solvers(cube, solver) -> None:
     assert res.exact_value == pytest.approx(0.7053, rel=1e-2)  # the BFGS optimum at 3 radii
 
 
-def test_invariant_to_translation_and_scale(two_boxes) -> None:
-    mesh, model = two_boxes
-    res = vq.best_view(mesh, "kl", model=model)
+def test_invariant_to_translation_and_scale() -> None:
+    # two unequal boxes, offset in y and z: no mirror symmetry, so one optimum (with the
+    # symmetric two_boxes a rounding-level difference can pick the mirror-image view)
+    a = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
+    b = trimesh.creation.box(extents=(0.6, 1.3, 0.8))
+    b.apply_translation((1.6, 0.3, -0.2))
+    mesh = vq.load_mesh(trimesh.util.concatenate([a, b]))
+    res = vq.best_view(mesh, "kl")
     scale, shift = 37.5, np.array([1e3, -2e3, 5e2])
     moved = vq.load_mesh((mesh.vertices * scale + shift, mesh.faces))
     other = vq.best_view(moved, "kl")

@@ -260,14 +260,19 @@ class _Background:
         self._gc = gc.isenabled()
         gc.disable()
         self._done = [threading.Event() for _ in self._calls]
+        # JAX's configuration contexts are per thread: compile under the caller's x64
+        # setting (`vpq batch` turns it off inside a process that may have it on), or the
+        # foreground would not find the programs and compile its own
+        x64 = bool(jax.config.jax_enable_x64)
 
         def run():
-            for call, done in zip(self._calls, self._done, strict=True):
-                try:
-                    call()
-                except Exception:  # noqa: BLE001, S110
-                    pass  # the same call in the foreground reports it
-                done.set()
+            with jax.enable_x64(x64):
+                for call, done in zip(self._calls, self._done, strict=True):
+                    try:
+                        call()
+                    except Exception:  # noqa: BLE001, S110
+                        pass  # the same call in the foreground reports it
+                    done.set()
 
         threading.Thread(target=run, name="vpq-compile", daemon=True).start()
         return self

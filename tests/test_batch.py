@@ -460,18 +460,22 @@ def test_strict_exit_code_and_nothing_to_do(killed_and_resumed, meshes, worker_e
 
 def test_inline_and_local_pool_agree(inline, killed_and_resumed) -> None:
     """The same computation in this process (x64 on globally, off for the batch) and in
-    worker subprocesses gives the same eyes: bit for bit once numba's kernels are in its
+    worker subprocesses gives the same result: bit for bit once numba's kernels are in its
     disk cache. On a fresh installation the process that compiles a kernel runs that
-    compilation's code, which rounds differently from the code loaded from the cache by
-    the others (measured: sums 1e-6 apart, the same each time; cause not found), and BFGS
-    carries that to ~1e-4 in the eyes (measured 7e-5), hence atol 5e-4."""
+    compilation's code, which rounds differently from the same kernel loaded from the cache
+    by the others (measured: sums 1e-6 apart, reproducibly; cause not found). A box has
+    mirror-image views of equal KL, so such a difference can move the eye to a twin (seen
+    in a clean-clone CI run). So: the same status, the same exact KL, and both eyes equally
+    good in the closed form (`_closed_form_kl`)."""
     pool = {r["path"]: r for r in killed_and_resumed["jsonl"]["after"]}
     for row in inline.rows:
         other = pool[row["path"]]
         assert other["status"] == row["status"]
         if row["status"] == "ok":
-            np.testing.assert_allclose(other["eye"], row["eye"], rtol=0, atol=5e-4)
-            assert other["exact_value"] == pytest.approx(row["exact_value"], rel=1e-4)
+            assert other["exact_value"] == pytest.approx(row["exact_value"], rel=1e-4, abs=1e-4)
+            mesh = vq.load_mesh(row["path"])
+            kls = _closed_form_kl(mesh, np.array([row["eye"], other["eye"]]))
+            assert kls[0] == pytest.approx(kls[1], abs=1e-4)
 
 
 # ------------------------------------------------------------------ dead workers, Dask

@@ -1,4 +1,12 @@
-"""The exact pass: an item buffer by Embree ray casting, and the per-face solid angles from it.
+"""The exact pass: the per-face visible solid angles of a view, converged by default, and an
+item buffer by Embree ray casting.
+
+``resolution="auto"`` (the default): the solid angles and the background are converged
+values (`vpq_jax._converged`: each face's analytic solid angle times its visible fraction,
+within a stated error), and the item buffer, the pixel counts and so the heuristic come
+from an image of ``image_resolution`` (512) pixels a side. An integer resolution: every
+per-face value comes from that item buffer, as below, and the measures' error estimates
+compare it with the converged values.
 
 Each pixel centre casts one ray; the nearest hit (no back-face culling) gives the face
 index, -1 for background. A pixel adds its own solid angle f / (x^2 + y^2 + f^2)^(3/2) to
@@ -23,12 +31,15 @@ from collections.abc import Callable, Iterator
 import numpy as np
 from jaxtyping import Float, Int
 
-from . import _raycast
+from . import _converged, _raycast
 from ._camera import Camera, make_camera
+from ._errors import CameraError
 from ._memory import require_exact_view
 from ._mesh import Mesh
 
 FOUR_PI = 4.0 * np.pi
+AUTO = "auto"
+IMAGE_RESOLUTION = 512  # the image under resolution="auto" (the heuristic is on pixels)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -36,13 +47,18 @@ class ExactView:
     """One view through the exact pass.
 
     Attributes:
-        solid_angles: (F,) visible solid angle of each face (steradians).
-        pixel_counts: (F,) number of pixels showing each face.
+        solid_angles: (F,) visible solid angle of each face (steradians): converged values
+            when ``converged``, else the item buffer's pixel sums.
+        pixel_counts: (F,) number of pixels showing each face in the item buffer.
         background: a_0 = 4 pi - sum(solid_angles), the paper's background term.
         item_buffer: (R, R) face index per pixel (row 0 at the top), -1 for background.
         fov: full vertical field of view used (degrees).
-        resolution: R.
-        camera: the camera (eye, target, basis).
+        resolution: R, the item buffer's side (under ``"auto"`` the image's, 512 unless
+            given).
+        camera: the camera (eye, target, basis) of the item buffer.
+        converged: True when ``solid_angles`` are the converged values.
+        step: (F,) for a converged view, the change of each face's value from the next
+            coarser subdivision (the basis of its error estimate); None otherwise.
     """
 
     solid_angles: Float[np.ndarray, " faces"]
@@ -52,6 +68,22 @@ class ExactView:
     fov: float
     resolution: int
     camera: Camera
+    converged: bool = False
+    step: Float[np.ndarray, " faces"] | None = None
+    reference: Callable[[], ExactView] | None = dataclasses.field(default=None, repr=False)
+
+    def converged_view(self) -> ExactView:
+        """This view with converged solid angles (itself when it is one; for an item
+        buffer of a fixed resolution, computed on first call and kept)."""
+        if self.converged:
+            return self
+        cached = self.__dict__.get("_converged")
+        if cached is None:
+            if self.reference is None:
+                raise ValueError("this view has no converged counterpart")
+            cached = self.reference()
+            object.__setattr__(self, "_converged", cached)
+        return cached
 
     @property
     def eye(self) -> np.ndarray:
@@ -86,12 +118,28 @@ class ExactRenderer:
         # the first run commits the scene: do it here, not in racing threads
         self._scene.run(np.zeros((1, 3), np.float32), np.ones((1, 3), np.float32))
         self._faces: _raycast.Faces | None = None
+        self._geometry: _converged.Geometry | None = None
 
     def faces(self) -> _raycast.Faces:
         """The float64 triangles that grazing hits are re-decided with (built once)."""
         if self._faces is None:
             self._faces = _raycast.Faces(self.mesh)
         return self._faces
+
+    def geometry(self) -> _converged.Geometry:
+        """The float64 triangles and edges of the converged pass (built once)."""
+        if self._geometry is None:
+            geo = _converged.Geometry(self.mesh)
+            geo.crossings = _converged.find_crossings(geo, self._scene)
+            geo.outline = _converged.find_overlaps(geo)
+            self._geometry = geo
+        return self._geometry
+
+    def converged(self, camera: Camera) -> _converged.Converged:
+        """Converged visible solid angles from ``camera`` (`vpq_jax._converged`)."""
+        return _converged.converged_angles(
+            self._scene, self.geometry(), self.mesh, camera, self.threads
+        )
 
     def cast(self, camera: Camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Item buffer of one camera, and per face the solid angle of its pixels and their
@@ -101,9 +149,16 @@ class ExactRenderer:
             self._scene, self.faces, rays, self._altitude, self.threads, self._corners
         )
 
-    def view(self, camera: Camera) -> ExactView:
+    def view(self, camera: Camera, converged: bool = False) -> ExactView:
+        """The view from ``camera``: its item buffer, with the converged solid angles if
+        ``converged``, else the pixel sums (whose converged counterpart is computed when
+        asked for)."""
         ids, sa, counts = self.cast(camera)  # none at all is a legitimate (empty) view:
         # all zeros, a_0 = 4 pi
+        step = None
+        if converged:
+            res = self.converged(camera)
+            sa, step = res.solid_angles, res.step
         return ExactView(
             solid_angles=sa,
             pixel_counts=counts,
@@ -112,6 +167,9 @@ class ExactRenderer:
             fov=camera.fov,
             resolution=camera.resolution,
             camera=camera,
+            converged=converged,
+            step=step,
+            reference=None if converged else (lambda: self.view(camera, converged=True)),
         )
 
 
@@ -126,21 +184,36 @@ def renderer(mesh: Mesh) -> ExactRenderer:
     return r
 
 
+def parse_resolution(resolution: int | str, image_resolution: int = IMAGE_RESOLUTION) -> tuple[int, bool]:
+    """The item buffer's side and whether the solid angles are converged, from a
+    ``resolution`` of ``"auto"`` or a number of pixels."""
+    if isinstance(resolution, str):
+        if resolution.strip().lower() != AUTO:
+            raise CameraError(f"resolution must be 'auto' or a number of pixels, got {resolution!r}")
+        return image_resolution, True
+    return resolution, False
+
+
 def exact_view(
     mesh: Mesh,
     eye: Float[np.ndarray, "3"],
     *,
-    resolution: int = 512,
+    resolution: int | str = AUTO,
+    image_resolution: int = IMAGE_RESOLUTION,
     fov: float | None = None,
     target: Float[np.ndarray, "3"] | None = None,
     up: Float[np.ndarray, "3"] | None = None,
 ) -> ExactView:
-    """Exact item-buffer view of ``mesh`` from ``eye``.
+    """Exact view of ``mesh`` from ``eye``: converged visible solid angles and an item
+    buffer.
 
     Args:
         mesh: from `load_mesh`.
         eye: (3,) camera position, outside the bounding sphere.
-        resolution: image side in pixels (square image).
+        resolution: ``"auto"`` (converged solid angles, README "The exact pass") or the
+            side in pixels of the item buffer that gives every per-face value.
+        image_resolution: the item buffer's side under ``"auto"`` (pixel counts, the
+            heuristic, pictures).
         fov: full vertical field of view in degrees; ``None`` fits the bounding sphere
             exactly (``2 asin(radius / |eye - center|)`` when looking at the centre).
         target: point looked at; the bounding sphere's centre by default.
@@ -154,16 +227,18 @@ def exact_view(
     Raises:
         CameraError: eye inside the bounding sphere, bad fov, resolution or target.
     """
-    cam = make_camera(mesh, eye, resolution=resolution, fov=fov, target=target, up=up)
+    side, converged = parse_resolution(resolution, image_resolution)
+    cam = make_camera(mesh, eye, resolution=side, fov=fov, target=target, up=up)
     require_exact_view(cam.resolution, mesh.num_faces)
-    return renderer(mesh).view(cam)
+    return renderer(mesh).view(cam, converged)
 
 
 def exact_views(
     mesh: Mesh,
     eyes: Float[np.ndarray, "views 3"],
     *,
-    resolution: int = 512,
+    resolution: int | str = AUTO,
+    image_resolution: int = IMAGE_RESOLUTION,
     fov: float | None = None,
     target: Float[np.ndarray, "3"] | None = None,
     up: Float[np.ndarray, "3"] | None = None,
@@ -175,14 +250,15 @@ def exact_views(
     after each view. Arguments as in `exact_view`.
     """
     e = np.asarray(eyes, dtype=np.float64).reshape(-1, 3)
-    cams = [make_camera(mesh, x, resolution=resolution, fov=fov, target=target, up=up) for x in e]
+    side, converged = parse_resolution(resolution, image_resolution)
+    cams = [make_camera(mesh, x, resolution=side, fov=fov, target=target, up=up) for x in e]
     if cams:  # every camera has the same resolution
         require_exact_view(cams[0].resolution, mesh.num_faces)
     rend = renderer(mesh)  # validated and built before the first view is asked for
 
     def run() -> Iterator[ExactView]:
         for i, cam in enumerate(cams):
-            yield rend.view(cam)
+            yield rend.view(cam, converged)
             if progress is not None:
                 progress(i + 1, len(cams))
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Float
 
@@ -21,6 +22,15 @@ MAXIMISE = {
     "vmi": False,
 }
 EXACT_MEASURES = ("entropy", "entropy_background", "kl", "heuristic")
+# The measures that carry an error estimate (the heuristic is defined on its image's
+# pixels: it has none), each reported as "<name>_error".
+ERROR_MEASURES = ("entropy", "entropy_background", "kl")
+# A converged value's error is estimated from the change of one subdivision level (the
+# view's ``step``): the error falls by about this factor per level (4.5 measured in lucy's
+# KL, levels 0 to 3), so the level's own error is the change / (ratio - 1).
+LEVEL_RATIO = 4.0
+# Relative floor of every estimate: float32 rounding of sums over ~1e5 faces.
+ERROR_FLOOR = 2e-6
 
 
 def ranking(
@@ -60,6 +70,54 @@ def _scores(sa, background, counts, num_pixels, areas, valid):
     }
 
 
+def _three(a, areas):
+    """Entropy, entropy with background and KL of solid angles ``a`` (the background is
+    4 pi - sum(a), so that it moves with them)."""
+    bg = jnp.maximum(4.0 * jnp.pi - a.sum(), 0.0)
+    return jnp.stack([entropy(a), entropy(a, bg), kl(a, areas)])
+
+
+@jax.jit
+def _step_terms(sa, step, areas):
+    """For the three `ERROR_MEASURES`: the values at ``sa`` and one level coarser
+    (``sa - step``), and the root sum of squares of the per-face first-order changes
+    (gradients at the midpoint), which do not cancel between faces as the total may."""
+    coarse = jnp.maximum(sa - step, 0.0)
+    mid = 0.5 * (sa + coarse)
+    jac = jax.jacrev(_three)(mid, areas)  # (3, F)
+    rss = jnp.sqrt(((jac * (sa - coarse)) ** 2).sum(axis=-1))
+    return _three(sa, areas), _three(coarse, areas), rss
+
+
+def _converged_errors(mesh: Mesh, view: ExactView) -> dict[str, float]:
+    """Error estimates of a converged view's `ERROR_MEASURES`: (|M - M_coarse| + 2 rss) /
+    (`LEVEL_RATIO` - 1), plus `ERROR_FLOOR` |M|; 0 for a view that sees nothing."""
+    fine, coarse, rss = (
+        np.asarray(x, np.float64)
+        for x in _step_terms(view.solid_angles, view.step, mesh.area_fractions)
+    )
+    err = (np.abs(fine - coarse) + 2.0 * rss) / (LEVEL_RATIO - 1.0) + ERROR_FLOOR * np.abs(fine)
+    empty = not np.any(view.solid_angles > 0)
+    return {
+        k: 0.0 if empty or not np.isfinite(e) else float(e)
+        for k, e in zip(ERROR_MEASURES, err, strict=True)
+    }
+
+
+def measure_errors(mesh: Mesh, view: ExactView, values: dict[str, float]) -> dict[str, float]:
+    """``"<measure>_error"`` for each of `ERROR_MEASURES` of ``view`` whose ``values`` are
+    given: a converged view's own estimate; an item buffer's distance from the converged
+    values (computed here) plus their estimate."""
+    conv = view.converged_view()
+    err = _converged_errors(mesh, conv)
+    if conv is not view:
+        ref = _scores_of(mesh, conv)
+        for k in ERROR_MEASURES:
+            gap = abs(values[k] - ref[k])
+            err[k] = err[k] + gap if np.isfinite(gap) else (0.0 if values[k] == ref[k] else float("inf"))
+    return {f"{k}_error": err[k] for k in ERROR_MEASURES}
+
+
 def compile_scores(mesh: Mesh) -> None:
     """Compile `view_measures`'s program for ``mesh``'s face count ahead of its first
     view (`best_view` does it in a thread while its search runs)."""
@@ -70,9 +128,7 @@ def compile_scores(mesh: Mesh) -> None:
     ).compile()
 
 
-def view_measures(mesh: Mesh, view: ExactView) -> dict[str, float]:
-    """Entropy, entropy with background, KL, heuristic and visible-face count of one view
-    (a view that sees nothing: 0, 0, +inf, 0 and 0)."""
+def _scores_of(mesh: Mesh, view: ExactView) -> dict[str, float]:
     out = _scores(
         view.solid_angles,
         np.asarray(view.background),
@@ -81,8 +137,18 @@ def view_measures(mesh: Mesh, view: ExactView) -> dict[str, float]:
         mesh.area_fractions,  # scale-free (areas ~ radius^2 may not fit float32)
         ~mesh.degenerate,
     )
-    res = {k: float(v) for k, v in out.items()}
-    res["visible_faces"] = int(view.visible.sum())
+    return {k: float(v) for k, v in out.items()}
+
+
+def view_measures(mesh: Mesh, view: ExactView, *, errors: bool = True) -> dict[str, float]:
+    """Entropy, entropy with background, KL, heuristic and visible-face count of one view
+    (a view that sees nothing: 0, 0, +inf, 0 and 0), and with ``errors`` the estimate of
+    each one's error, ``"<measure>_error"`` (`measure_errors`; for an item buffer of a
+    fixed resolution this computes the converged values too)."""
+    res = _scores_of(mesh, view)
+    res["visible_faces"] = int(np.count_nonzero(view.solid_angles > 0))
+    if errors:
+        res.update(measure_errors(mesh, view, res))
     return res
 
 
@@ -90,16 +156,20 @@ def exact_sweep(
     mesh: Mesh,
     eyes: Float[np.ndarray, "views 3"],
     *,
-    resolution: int = 512,
+    resolution: int | str = "auto",
     fov: float | None = None,
+    errors: bool = True,
     progress: Callable[[int, int], None] | None = None,
 ) -> dict[str, np.ndarray]:
     """Exact measures at every eye: a dict of (views,) arrays keyed by measure name, plus
     ``"visible_faces"`` (0 for a view that sees nothing, whose measures are the empty-view
-    values; order views with `ranking`). The Embree scene is built once for the batch."""
+    values; order views with `ranking`) and with ``errors`` the ``"<measure>_error"``
+    estimates (`view_measures`). The Embree scene is built once for the batch."""
     rows = [
-        view_measures(mesh, v)
+        view_measures(mesh, v, errors=errors)
         for v in exact_views(mesh, eyes, resolution=resolution, fov=fov, progress=progress)
     ]
     keys = (*EXACT_MEASURES, "visible_faces")
+    if errors:
+        keys += tuple(f"{k}_error" for k in ERROR_MEASURES)
     return {k: np.array([r[k] for r in rows]) for k in keys}

@@ -70,8 +70,11 @@ def reference(mesh: vpq_jax.Mesh, views: int) -> dict:
         for m in MEASURES:
             ok = all(math.isfinite(x) for x in v[m])
             ref, err = richardson(v[m]) if ok else (None, None)
-            row[m] = {"values": [x if math.isfinite(x) else None for x in v[m]],
-                      "reference": ref, "reference_error": err}
+            row[m] = {
+                "values": [x if math.isfinite(x) else None for x in v[m]],
+                "reference": ref,
+                "reference_error": err,
+            }
         rows.append(row)
     return {"faces": mesh.num_faces, "resolutions": list(RESOLUTIONS), "views": rows}
 

@@ -8,29 +8,34 @@ Here instead, for a face i seen from the eye e,
 
     a_i = Omega_i f_i,   f_i = int_i V dOmega / Omega_i,
 
-with Omega_i the face's unoccluded solid angle (Van Oosterom & Strackee, float64), V the
-visibility of a point of the face (a ray from the eye reaches it, inside the image's
-frustum) and f_i estimated from rays at points of the face:
+with Omega_i the face's unoccluded solid angle (Van Oosterom & Strackee, float64) and V
+the visibility of a point of the face (the ray from the eye meets it first, inside the
+image's frustum):
 
-* The boundary of what the eye sees, on the image plane, is the projection of the mesh's
-  contour edges: edges between a face that faces the eye and one that does not, boundary
-  edges and non-manifold ones (merged by vertex position), and the image's border. A face
-  whose projection meets none of them is wholly visible or wholly hidden: one ray, at its
-  centroid, decides which.
-* The contour edges are drawn into a `GRID` x `GRID` mask of the image (dilated by one
-  cell); a face whose projected bounding box touches it is a candidate. Its fraction is a
-  solid-angle weighted mean of V over the centroids of the 4^L sub-triangles of its
-  L-fold midpoint subdivision, L = 2 (16 points) for faces up to one cell and one more
-  per 4x the area, up to `MAX_LEVEL`.
-* The centroids of level L - 1 are a quarter of those of level L (the middle child's
-  centroid is its parent's), so each candidate also gets, for free, the estimate of the
-  level below: ``step = a_L - a_(L-1)`` per face, from which `errors` estimates the
-  measures' errors.
+* Where visibility changes on the image plane, something's outline passes: a contour edge
+  (between a face turned to the eye and one turned away), a boundary or non-manifold edge
+  (vertices merged by position), a curve where surfaces interpenetrate
+  (`find_crossings`), or the image's border. A face whose projected interior no such
+  segment crosses (segments wholly beyond the face's plane cannot hide it) is wholly
+  visible or wholly hidden: the item buffer decides it if a pixel shows it or a pixel
+  centre lies inside it, else one ray at its centroid.
+* A face that a segment crosses is cut by midpoint subdivision, each piece again where a
+  segment crosses it, down to pieces whose edges are at most `PIECE` cells of a `GRID`^2
+  image (a sliver is cut as long as it is long); each leaf is decided by a ray at its
+  centroid and weighs its own analytic solid angle.
+* The faces of a closed surface (each edge shared by two of its faces in opposite
+  directions) that turn their outer side away from an eye outside every solid are hidden,
+  with no ray: a ray reaching one leaves the solid there, so it entered it before.
+* Faces that coincide with others in their plane (`find_ties`) are seen as rounding
+  decides, in the item buffer as in any ray: those with `TIED_PIXELS` pixels or more take
+  the item buffer's values, smaller ones are cut into 4^`TIED_LEVELS` pieces at least.
 
-What is left out. Faces are planar, so a face only hides another across a contour edge,
-except where meshes interpenetrate (a curve where two surfaces cross is no edge of
-either): there the crossing faces are decided by their centroid. A visibility ray that
-meets another face closer than `tol.grazing` radii before its point counts as seeing it.
+Each face's ``step`` is its change at its last level of subdivision (the value of the
+level above: a group of four leaves counts as their parent, seen by the middle child's
+ray, which is the parent's centroid), the basis of `vpq_jax._sweep`'s error estimates.
+What is left out: a visibility ray that meets another face less than `tol.grazing`
+radii beyond its point sees it (coinciding faces aside); a contour cutting only a corner
+of a piece smaller than `PIECE` is not followed further.
 """
 
 from __future__ import annotations
@@ -46,11 +51,11 @@ from ._constants import tol
 from ._mesh import Mesh
 from ._raycast import MARGIN, TILE_RAYS
 
-import os
-PIECE = float(os.environ.get("VPQ_PIECE", 1.0))  # cells: a piece of a face is cut down to this (or a sixteenth of the face)
-FACE_PIECES = float(os.environ.get("VPQ_FP", 16.0))
-GRID = int(os.environ.get("VPQ_GRID", 1024))
-MAX_LEVEL = 12  # subdivision levels at most (a face filling the image reaches ~1/4 cell)
+GRID = 1024  # cells a side of the image plane's grid (segments are bucketed by cell)
+PIECE = 4.0  # cells: pieces are cut down to edges this long (2 pixels of a 512^2 image)
+TIED_PIXELS = 64  # a coinciding face with this many pixels takes the item buffer's value
+TIED_LEVELS = 2  # a smaller one is cut into 4^2 pieces at least
+MAX_LEVEL = 12  # subdivision levels at most (a face filling the image reaches ~1/2 cell)
 _NEAR = 1e-9  # depth (radii) below which a point counts as behind the eye
 _EDGE_INSET = 1e-3  # crossing rays run this fraction of the way in from an edge
 _CROSS_ROUNDS = 8  # faces a crossing ray may look past
@@ -71,6 +76,7 @@ class Geometry:
         self.live = ~mesh.degenerate
         self._edges(mesh)
         self.crossings = np.zeros((0, 2, 3))  # set from `find_crossings`
+        self.tied = np.zeros(mesh.num_faces, bool)  # set from `find_ties`
 
     def _edges(self, mesh: Mesh) -> None:
         """Edges by merged vertex position: pairs of faces that share one (``pair``,
@@ -85,11 +91,12 @@ class Geometry:
         b = corner[:, [1, 2, 0]].reshape(-1)
         lo, hi = np.minimum(a, b), np.maximum(a, b)
         face = np.repeat(np.arange(mesh.num_faces), 3)
+        up = a < b  # the edge's direction in its face
         keep = lo != hi  # an edge collapsed by merging is no edge
-        lo, hi, face = lo[keep], hi[keep], face[keep]
+        lo, hi, face, up = lo[keep], hi[keep], face[keep], up[keep]
         key = lo.astype(np.int64) * (int(corner.max()) + 1) + hi
         order = np.argsort(key, kind="stable")
-        key, lo, hi, face = key[order], lo[order], hi[order], face[order]
+        key, lo, hi, face, up = key[order], lo[order], hi[order], face[order], up[order]
         first = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
         count = np.diff(np.r_[first, len(key)])
         two = first[count == 2]
@@ -98,69 +105,121 @@ class Geometry:
         vpos = np.zeros((int(corner.max()) + 1, 3))
         vpos[merged] = pos
         self.pair_ends = np.stack([vpos[lo[two]], vpos[hi[two]]], axis=1)  # (E, 2, 3)
-        self.ends = np.concatenate(  # merged vertices of each edge id
-            [np.stack([lo[two], hi[two]], axis=1), np.stack([lo[other], hi[other]], axis=1)]
-        ).astype(np.int64)
         self.fixed = np.stack([vpos[lo[other]], vpos[hi[other]]], axis=1)  # (B, 2, 3)
-        # edge ids: the pairs 0..E-1, then the fixed edges; each face's own edges
-        gid = np.empty(len(first), np.int64)
-        gid[count == 2] = np.arange(len(two))
-        gid[count != 2] = len(two) + np.arange(len(other))
-        rec = gid[np.cumsum(np.r_[True, key[1:] != key[:-1]]) - 1]
-        by_face = np.argsort(face, kind="stable")
-        f_sorted = face[by_face]
-        slot = np.arange(len(f_sorted)) - np.searchsorted(f_sorted, f_sorted)
-        self.own = np.full((mesh.num_faces, 3), -1, np.int64)
-        self.own[f_sorted, slot] = rec[by_face]
-        self.outline = np.zeros(0, np.int64)  # pair edges always drawn (`find_overlaps`)
+        grp = np.cumsum(np.r_[True, key[1:] != key[:-1]]) - 1  # each record's edge
+        self.sealed = self._sealed(mesh, two, up, face, grp, count)
+
+    def _sealed(self, mesh: Mesh, two, up, face, grp, count) -> Int[np.ndarray, " faces"]:
+        """Per face: +1 (-1) if it belongs to a closed surface (every edge of the
+        component shared by exactly two of its faces, in opposite directions) whose
+        normals point out of (into) what it encloses, else 0. From an eye outside every
+        solid, as every eye outside the bounding sphere is, a face of a closed surface that
+        turns its outer side away is hidden: a ray reaching it leaves the solid there, so
+        it entered it before, through the surface."""
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+
+        n = mesh.num_faces
+        good = np.zeros(len(count), bool)
+        good[count == 2] = up[two] != up[two + 1]
+        per_face = np.zeros(n, np.int64)
+        np.add.at(per_face, face, good[grp])
+        f, g = self.pair[:, 0], self.pair[:, 1]
+        _, comp = connected_components(
+            coo_matrix((np.ones(len(f)), (f, g)), shape=(n, n)), directed=False
+        )
+        closed = np.ones(comp.max() + 1, bool)
+        np.logical_and.at(closed, comp, per_face == 3)
+        v0, v1, v2 = self.tri[:, 0], self.tri[:, 1], self.tri[:, 2]
+        volume = np.zeros(comp.max() + 1)
+        np.add.at(volume, comp, np.einsum("ij,ij->i", v0, np.cross(v1, v2)))
+        sign = np.where(closed, np.sign(volume), 0.0)
+        return sign[comp].astype(np.int64)
 
 
-def find_overlaps(geo: Geometry) -> Int[np.ndarray, " k"]:
-    """The pair edges (indices) that outline of coplanar pieces of surface that overlap another piece in the
-    same plane: where faces lie on one another, the item buffer's tie-breaking decides
-    which one a ray sees, so visibility changes along such outlines though they are no
-    contour. Planes are keyed by unit normal (up to sign) and offset, rounded to
-    `_PLANE_DIGITS` digits; a piece is a set of its plane's faces connected by shared
-    edges; two pieces overlap when their bounding boxes do."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
+def build_geometry(mesh: Mesh, scene) -> Geometry:
+    """The `Geometry` of ``mesh`` with its crossing curves and coinciding faces, found with
+    ``scene`` (the committed Embree scene of ``mesh`` in the bounding-sphere frame)."""
+    geo = Geometry(mesh)
+    geo.crossings = find_crossings(geo, scene)
+    geo.tied = find_ties(geo)
+    return geo
 
+
+def find_ties(geo: Geometry) -> Bool[np.ndarray, " faces"]:
+    """Faces whose interior overlaps that of another face in the same plane (a wall
+    modelled from both sides, parts stacked on one another). Where faces coincide, which
+    one a ray meets is decided by rounding, in the item buffer and in any other ray cast,
+    so their visible fractions have no limit but the item buffer's own: `converged_angles`
+    takes their values from it. Planes are keyed by unit normal (up to sign) and offset,
+    rounded to `_PLANE_DIGITS` decimals (radii); within a plane, two triangles overlap
+    when an edge of one properly crosses an edge of the other or a corner or the centroid
+    of one lies strictly inside the other (duplicates included)."""
     n = geo.normal / np.maximum(np.linalg.norm(geo.normal, axis=1), 1e-300)[:, None]
-    flip = np.where(
-        np.abs(n[:, 0]) > 1e-9, np.sign(n[:, 0]), np.where(np.abs(n[:, 1]) > 1e-9, np.sign(n[:, 1]), np.sign(n[:, 2]))
-    )
-    n = n * flip[:, None]
+    big = np.argmax(np.abs(n), axis=1)
+    n = n * np.sign(n[np.arange(len(n)), big])[:, None]
     key = np.round(np.column_stack([n, np.einsum("ij,ij->i", n, geo.centroid)]), _PLANE_DIGITS)
-    key[~geo.live] = np.nan
-    _, plane, count = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    live = np.flatnonzero(geo.live)
+    _, plane, count = np.unique(key[live], axis=0, return_inverse=True, return_counts=True)
     plane = plane.reshape(-1)
-    shared = (count[plane] > 1) & geo.live
-    if not shared.any():
-        return np.zeros(0, np.int64)
-    f, g = geo.pair[:, 0], geo.pair[:, 1]
-    same = (plane[f] == plane[g]) & shared[f] & shared[g]
-    num = len(plane)
-    graph = coo_matrix((np.ones(same.sum()), (f[same], g[same])), shape=(num, num))
-    _, piece = connected_components(graph, directed=False)
-    lo = np.full((piece.max() + 1, 3), np.inf)
-    hi = np.full((piece.max() + 1, 3), -np.inf)
-    np.minimum.at(lo, piece[shared], geo.tri[shared].min(axis=1))
-    np.maximum.at(hi, piece[shared], geo.tri[shared].max(axis=1))
-    pieces = np.unique(piece[shared])
-    owner = np.zeros(piece.max() + 1, np.int64)
-    owner[piece[shared]] = plane[shared]
-    hit = np.zeros(piece.max() + 1, bool)
-    for p in np.unique(owner[pieces]):
-        mine = pieces[owner[pieces] == p]
-        if len(mine) < 2:
-            continue
-        a, b = lo[mine], hi[mine]
-        pad = 1e-9
-        over = np.all((a[:, None, :] <= b[None, :, :] + pad) & (a[None, :, :] <= b[:, None, :] + pad), axis=2)
-        np.fill_diagonal(over, False)
-        hit[mine[over.any(axis=1)]] = True
-    edge = (piece[f] != piece[g]) & ((shared[f] & hit[piece[f]]) | (shared[g] & hit[piece[g]]))
-    return np.flatnonzero(edge)
+    tied = np.zeros(len(geo.tri), bool)
+    multi = np.flatnonzero(count[plane] > 1)
+    if not len(multi):
+        return tied
+    order = multi[np.argsort(plane[multi], kind="stable")]
+    groups = np.split(order, np.flatnonzero(np.diff(plane[order])) + 1)
+    for g in groups:
+        faces = live[g]
+        axis = big[faces[0]]
+        flat = np.delete(geo.tri[faces], axis, axis=2)  # (m, 3, 2) in the plane
+        for a, b in _box_pairs(flat):
+            hit = _overlap_2d(flat[a], flat[b])
+            tied[faces[a[hit]]] = True
+            tied[faces[b[hit]]] = True
+    return tied
+
+
+def _box_pairs(flat: Float[np.ndarray, "m 3 2"], chunk: int = 512):
+    """Index pairs (a < b) of triangles whose bounding boxes overlap, in chunks."""
+    lo, hi = flat.min(axis=1), flat.max(axis=1)
+    m = len(flat)
+    for s in range(0, m, chunk):
+        a = np.arange(s, min(m, s + chunk))
+        over = np.all((lo[a, None] < hi[None]) & (lo[None] < hi[a, None]), axis=2)
+        i, j = np.nonzero(over)
+        i = a[i]
+        keep = i < j
+        yield i[keep], j[keep]
+
+
+def _overlap_2d(
+    p: Float[np.ndarray, "n 3 2"], q: Float[np.ndarray, "n 3 2"]
+) -> Bool[np.ndarray, " n"]:
+    """Whether triangles p[k] and q[k] (2-D) share interior points."""
+
+    def cross(o, a, b):
+        return (a[..., 0] - o[..., 0]) * (b[..., 1] - o[..., 1]) - (a[..., 1] - o[..., 1]) * (
+            b[..., 0] - o[..., 0]
+        )
+
+    scale = np.maximum(np.abs(p).max(axis=(1, 2)), np.abs(q).max(axis=(1, 2))) + 1e-300
+    tol = 1e-9 * scale**2
+    out = np.zeros(len(p), bool)
+    for i in range(3):
+        a0, a1 = p[:, i], p[:, (i + 1) % 3]
+        for j in range(3):
+            b0, b1 = q[:, j], q[:, (j + 1) % 3]
+            d1, d2 = cross(a0, a1, b0), cross(a0, a1, b1)
+            d3, d4 = cross(b0, b1, a0), cross(b0, b1, a1)
+            out |= (d1 * d2 < -(tol**2)) & (d3 * d4 < -(tol**2))
+    for t, u in ((p, q), (q, p)):
+        s = np.sign(cross(t[:, 0], t[:, 1], t[:, 2]))
+        for x in (*(u[:, k] for k in range(3)), u.mean(axis=1)):  # corners, centroid
+            inside = np.ones(len(p), bool)
+            for i in range(3):
+                inside &= s * cross(t[:, i], t[:, (i + 1) % 3], x) > tol
+            out |= inside
+    return out
 
 
 def find_crossings(geo: Geometry, scene) -> Float[np.ndarray, "k 2 3"]:
@@ -260,13 +319,20 @@ class _View:
     forward: Float[np.ndarray, "3"]
     half: float
     skip: float  # rays start this far from the eye along their direction (radii)
+    fits: bool  # the image holds the whole bounding sphere (no point leaves the frustum)
 
     @staticmethod
     def of(mesh: Mesh, camera: Camera) -> _View:
         e = mesh.local(camera.eye)
         half = float(np.tan(np.radians(camera.fov) / 2))
-        skip = max(0.0, float(np.linalg.norm(e)) - 1.0 - MARGIN)
-        return _View(e, camera.right, camera.up, camera.forward, half, skip)
+        dist = float(np.linalg.norm(e))
+        skip = max(0.0, dist - 1.0 - MARGIN)
+        # the sphere lies within the cone of half-angle fov / 2 about the forward axis
+        off = float(np.arctan2(np.linalg.norm(np.cross(-e, camera.forward)), -e @ camera.forward))
+        fits = off + float(np.arcsin(min(1.0, 1.0 / dist))) <= np.radians(camera.fov) / 2 * (
+            1 - 1e-9
+        )
+        return _View(e, camera.right, camera.up, camera.forward, half, skip, fits)
 
     def project(self, p: Float[np.ndarray, "*n 3"]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Image-plane coordinates in cells of the `GRID` (u right, v down, [0, GRID] over
@@ -278,20 +344,6 @@ class _View:
         u = (rel @ self.right / safe) * s + GRID / 2
         v = GRID / 2 - (rel @ self.up / safe) * s
         return u, v, depth
-
-
-def unoccluded(geo: Geometry, e: Float[np.ndarray, "3"]) -> Float[np.ndarray, " faces"]:
-    """|Omega_i| from the eye ``e`` (Van Oosterom & Strackee, float64)."""
-    a, b, c = geo.tri[:, 0] - e, geo.tri[:, 1] - e, geo.tri[:, 2] - e
-    la, lb, lc = (np.sqrt(np.einsum("ij,ij->i", x, x)) for x in (a, b, c))
-    num = geo.offset - geo.normal @ e  # a . (b x c) = N . (v0 - e)
-    den = (
-        la * lb * lc
-        + np.einsum("ij,ij->i", a, b) * lc
-        + np.einsum("ij,ij->i", a, c) * lb
-        + np.einsum("ij,ij->i", b, c) * la
-    )
-    return np.where(geo.live, np.abs(2.0 * np.arctan2(num, den)), 0.0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -308,16 +360,24 @@ class _Contours:
     p0: np.ndarray  # (m, 3) the segments' ends in the bounding-sphere frame
     p1: np.ndarray
 
+    @staticmethod
+    def empty() -> _Contours:
+        """No segments at all (a mask of one cell)."""
+        z, e = np.zeros(0), np.zeros((0, 3))
+        return _Contours(
+            z, z, z, z, np.zeros((GRID + 2) ** 2 + 1, np.int64), np.zeros(0, np.int64), e, e
+        )
+
 
 def _contours(geo: Geometry, view: _View) -> _Contours:
     """The segments that bound what the eye sees: contour edges (between a face that faces
-    the eye and one that does not), boundary and non-manifold edges, overlap outlines,
+    the eye and one that does not), boundary and non-manifold edges,
     curves where surfaces cross, and the image's border."""
     from . import _converged_numba as kern
 
     side = geo.normal @ view.eye - geo.offset  # > 0: the eye sees the front
-    flips = np.sign(side[geo.pair[:, 0]]) != np.sign(side[geo.pair[:, 1]])
-    flips[geo.outline] = True
+    a, b = geo.pair[:, 0], geo.pair[:, 1]
+    flips = np.sign(side[a]) != np.sign(side[b])
     ends = np.concatenate([geo.pair_ends[flips], geo.fixed, geo.crossings])
     u0, v0, u1, v1, keep = _clip_near(view, ends[:, 0], ends[:, 1])
     far = view.eye + 4.0 * view.forward  # the border lies nowhere: never behind a face
@@ -326,7 +386,9 @@ def _contours(geo: Geometry, view: _View) -> _Contours:
     n = GRID + 2.0
     lo, hi = 1.0, GRID + 1.0  # the image's border, in mask cells
     border = np.array([[lo, lo, hi, lo], [hi, lo, hi, hi], [hi, hi, lo, hi], [lo, hi, lo, lo]])
-    u0, v0, u1, v1 = (np.concatenate([x + 1.0, border[:, k]]) for k, x in enumerate((u0, v0, u1, v1)))
+    u0, v0, u1, v1 = (
+        np.concatenate([x + 1.0, border[:, k]]) for k, x in enumerate((u0, v0, u1, v1))
+    )
     start, segs = kern.cell_lists(u0, v0, u1, v1, int(n), int(n))
     return _Contours(u0, v0, u1, v1, start, segs, p0, p1)
 
@@ -347,36 +409,51 @@ def _clip_near(view: _View, p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, .
     return u0, v0, u1, v1, keep
 
 
-def _grid_coords(view: _View, tri: Float[np.ndarray, "n 3 3"]) -> tuple[np.ndarray, ...]:
-    """Corners in cells of the mask (which has one cell of margin round the image) and
-    whether the triangle reaches behind the eye or lies wholly outside the image."""
-    u, v, depth = view.project(tri)
-    behind = (depth <= _NEAR).any(axis=1)
-    u, v = u + 1.0, v + 1.0
-    outside = ~behind & (
-        (u.max(axis=1) < 1) | (v.max(axis=1) < 1) | (u.min(axis=1) > GRID + 1) | (v.min(axis=1) > GRID + 1)
-    )
-    return u, v, behind, outside
-
-
-def _flagged(
-    view: _View, lines: _Contours, tri: Float[np.ndarray, "n 3 3"], normal: np.ndarray, offset: np.ndarray
-) -> tuple[Bool[np.ndarray, " n"], Bool[np.ndarray, " n"], Float[np.ndarray, " n"]]:
+def _classify(
+    view: _View,
+    lines: _Contours,
+    tri: Float[np.ndarray, "n 3 3"],
+    normal: Float[np.ndarray, "n 3"],
+    offset: Float[np.ndarray, " n"],
+    image: int = 0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per triangle (in the plane n . x = offset): whether a contour segment that does not
     lie wholly beyond that plane crosses its projected interior, or it reaches behind the
-    eye; whether it lies wholly outside the image; and its projected area in cells."""
+    eye; whether it lies wholly outside the image; its longest projected edge in cells;
+    and, for
+    an ``image`` of that many pixels a side, whether it holds one of its pixel centres
+    (`_converged_numba.classify`)."""
     from . import _converged_numba as kern
 
-    u, v, behind, outside = _grid_coords(view, tri)
-    out = np.zeros(len(tri), np.uint8)
-    u, v = np.ascontiguousarray(u), np.ascontiguousarray(v)
-    side = np.sign(normal @ view.eye - offset)
-    kern.crossed(
-        u, v, lines.start, lines.segs, lines.u0, lines.v0, lines.u1, lines.v1,
-        lines.p0, lines.p1, np.ascontiguousarray(normal), offset, side, GRID + 2, out,
+    n = len(tri)
+    flag, outside, centre = (np.zeros(n, np.uint8) for _ in range(3))
+    area = np.zeros(n)
+    kern.classify(
+        np.ascontiguousarray(tri),
+        view.eye,
+        view.right,
+        view.up,
+        view.forward,
+        GRID / (2.0 * view.half),
+        _NEAR,
+        GRID,
+        lines.start,
+        lines.segs,
+        lines.u0,
+        lines.v0,
+        lines.u1,
+        lines.v1,
+        lines.p0,
+        lines.p1,
+        np.ascontiguousarray(normal),
+        np.ascontiguousarray(offset),
+        image / GRID,
+        flag,
+        outside,
+        area,
+        centre,
     )
-    area = 0.5 * np.abs((u[:, 1] - u[:, 0]) * (v[:, 2] - v[:, 0]) - (v[:, 1] - v[:, 0]) * (u[:, 2] - u[:, 0]))
-    return (out > 0) | behind, outside, np.where(behind, np.inf, area)
+    return flag > 0, outside > 0, area, centre > 0
 
 
 def _visible(
@@ -385,10 +462,11 @@ def _visible(
     """Whether the eye sees each point (on face ``faces[k]``) within the image's frustum:
     the ray from the eye meets its own face first (or nothing: it grazed an edge)."""
     vis = np.zeros(len(faces), bool)
-    starts = range(0, len(faces), TILE_RAYS)
+    step = min(TILE_RAYS, max(4096, -(-len(faces) // max(threads, 1))))
+    starts = range(0, len(faces), step)
 
     def run(a: int) -> None:
-        b = min(len(faces), a + TILE_RAYS)
+        b = min(len(faces), a + step)
         d = points[a:b] - view.eye
         dist = np.sqrt(np.einsum("nd,nd->n", d, d))
         unit = d / dist[:, None]
@@ -398,10 +476,11 @@ def _visible(
         # another face at the point's own depth (lying on it) takes the ray, as in the
         # item buffer: only a hit of the face itself, or none, or beyond it, sees it
         seen = (prim == faces[a:b]) | (prim < 0) | (far > dist + tol.grazing)
-        fw = d @ view.forward
-        lim = view.half * fw
-        inside = (fw > _NEAR) & (np.abs(d @ view.right) <= lim) & (np.abs(d @ view.up) <= lim)
-        vis[a:b] = seen & inside
+        if not view.fits:  # the image may not hold every point: its frustum
+            fw = d @ view.forward
+            lim = view.half * fw
+            seen &= (fw > _NEAR) & (np.abs(d @ view.right) <= lim) & (np.abs(d @ view.up) <= lim)
+        vis[a:b] = seen
 
     if threads <= 1 or len(starts) <= 1:
         for a in starts:
@@ -414,16 +493,11 @@ def _visible(
 
 def _solid_angles(tri: Float[np.ndarray, "n 3 3"], e: Float[np.ndarray, "3"]) -> np.ndarray:
     """|Omega| of triangles from ``e`` (Van Oosterom & Strackee, float64)."""
-    a, b, c = tri[:, 0] - e, tri[:, 1] - e, tri[:, 2] - e
-    la, lb, lc = (np.sqrt(np.einsum("ij,ij->i", x, x)) for x in (a, b, c))
-    num = np.einsum("ij,ij->i", a, np.cross(b, c))
-    den = (
-        la * lb * lc
-        + np.einsum("ij,ij->i", a, b) * lc
-        + np.einsum("ij,ij->i", a, c) * lb
-        + np.einsum("ij,ij->i", b, c) * la
-    )
-    return np.abs(2.0 * np.arctan2(num, den))
+    from . import _converged_numba as kern
+
+    out = np.empty(len(tri))
+    kern.solid_angles(np.ascontiguousarray(tri), e, out)
+    return out
 
 
 def _split(tri: Float[np.ndarray, "n 3 3"]) -> Float[np.ndarray, "n 4 3 3"]:
@@ -435,22 +509,68 @@ def _split(tri: Float[np.ndarray, "n 3 3"]) -> Float[np.ndarray, "n 4 3 3"]:
     return np.stack([np.stack(k, axis=1) for k in kids], axis=1)
 
 
+def _tied_values(
+    sums: Float[np.ndarray, " n"], counts: Int[np.ndarray, " n"]
+) -> tuple[Float[np.ndarray, " n"], Float[np.ndarray, " n"]]:
+    """Values of faces that coincide with others (`find_ties`): the item buffer's pixel
+    sums, and as their step the error of a region of n pixels whose border of ~4 sqrt(n)
+    pixels each err by half a pixel at random, ~2 n^(1/4) pixels."""
+    n = np.maximum(counts, 1)
+    return sums, 2.0 * n**0.25 * sums / n
+
+
 def converged_angles(
-    scene, geo: Geometry, mesh: Mesh, camera: Camera, threads: int
+    scene,
+    geo: Geometry,
+    mesh: Mesh,
+    camera: Camera,
+    threads: int,
+    image: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> Converged:
     """Visible solid angles of every face from ``camera`` (module docstring). ``scene``:
-    the committed Embree scene of ``mesh`` in the bounding-sphere frame."""
+    the committed Embree scene of ``mesh`` in the bounding-sphere frame; ``image``: the
+    per-face pixel sums and counts of ``camera``'s item buffer, if cast. They decide,
+    without a ray, each face that no contour crosses and that shows a pixel or holds a
+    pixel centre, and they are the values of faces that coincide with others."""
     view = _View.of(mesh, camera)
-    omega = unoccluded(geo, view.eye)
-    lines = _contours(geo, view)
-    flag, outside, area = _flagged(view, lines, geo.tri, geo.normal, geo.offset)
-    live = geo.live & ~outside & (omega > 0)
-    plain = np.flatnonzero(live & ~flag)
+    omega = np.where(geo.live, _solid_angles(geo.tri, view.eye), 0.0)
     fine = np.zeros(mesh.num_faces)
+    coarse = np.zeros(mesh.num_faces)
+    # faces that coincide with others: the item buffer's own values where it resolves
+    # them (`TIED_PIXELS`), else cut into pieces like faces that contours cross
+    tied = (
+        geo.tied & (image[1] >= TIED_PIXELS)
+        if image is not None
+        else np.zeros(mesh.num_faces, bool)
+    )
+    if tied.any():
+        t = np.flatnonzero(tied)
+        fine[t], step = _tied_values(image[0][t], image[1][t])
+        coarse[t] = fine[t] - step
+    # faces of closed surfaces turned away: hidden, whatever crosses them
+    away = geo.sealed * (geo.normal @ view.eye - geo.offset) < 0
+    live = np.flatnonzero(geo.live & (omega > 0) & ~away & ~tied)
+    lines = _contours(geo, view)
+    flag, outside, _, holds = _classify(
+        view,
+        lines,
+        geo.tri[live],
+        geo.normal[live],
+        geo.offset[live],
+        0 if image is None else camera.resolution,
+    )
+    flag |= geo.tied[live]
+    plain = live[~outside & ~flag]
+    if image is not None:  # a face that no contour crosses is seen wholly or not at all
+        shown = image[1][plain] > 0
+        known = shown | holds[~outside & ~flag]
+        fine[plain[known]] = omega[plain[known]] * shown[known]
+        coarse[plain[known]] = fine[plain[known]]
+        plain = plain[~known]
     fine[plain] = omega[plain] * _visible(scene, view, geo.centroid[plain], plain, threads)
-    coarse = fine.copy()
+    coarse[plain] = fine[plain]
     rays = len(plain)
-    cand = np.flatnonzero(live & flag)
+    cand = live[~outside & flag]
     face, tri, level = cand, geo.tri[cand], 0
     while len(face):
         kids = _split(tri).reshape(-1, 3, 3)
@@ -459,9 +579,11 @@ def converged_angles(
         rays += len(kf)
         om = _solid_angles(kids, view.eye)
         level += 1
-        split, _, cells = _flagged(view, lines, kids, geo.normal[kf], geo.offset[kf])
-        # a piece is cut again down to a sixteenth of its face or `PIECE` cells
-        split &= (cells > np.minimum(PIECE, area[kf] / FACE_PIECES)) & (level < MAX_LEVEL)
+        split, _, size, _ = _classify(view, lines, kids, geo.normal[kf], geo.offset[kf])
+        split |= geo.tied[kf] & (level < TIED_LEVELS)
+        # a piece is cut again while its longest edge exceeds `PIECE` cells: a sliver is
+        # cut as long as it is long, however small its area
+        split &= (size > PIECE) & (level < MAX_LEVEL)
         leaf = ~split
         np.add.at(fine, kf[leaf], om[leaf] * seen[leaf])
         # the estimate one level coarser: a group none of whose children is cut further

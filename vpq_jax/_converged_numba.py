@@ -1,6 +1,7 @@
 """The numba code of `vpq_jax._converged`: the cells each contour segment passes through,
-and the triangles whose interior some segment crosses. Module-level functions, so that
-numba caches the compiled code on disk."""
+and, per triangle, its projection and whether a segment crosses its interior; the
+triangles' solid angles. Module-level functions, so that numba caches the compiled code
+on disk."""
 
 import numba as nb
 import numpy as np
@@ -103,13 +104,11 @@ def _side(px, py, qx, qy, x, y):
 
 
 @nb.njit(cache=True, nogil=True, inline="always")
-def _crosses(ax, ay, bx, by, cx, cy, s, px, py, qx, qy):
-    """Whether segment p-q meets the open interior of triangle abc (orientation s): an
-    endpoint strictly inside, or a proper crossing of an edge; touching the boundary, or
-    running along an edge, is not."""
-    lab = np.hypot(bx - ax, by - ay)
-    lbc = np.hypot(cx - bx, cy - by)
-    lca = np.hypot(ax - cx, ay - cy)
+def _crosses(ax, ay, bx, by, cx, cy, s, lab, lbc, lca, px, py, qx, qy, lpq):
+    """Whether segment p-q (length ``lpq``) meets the open interior of triangle abc
+    (orientation s, edge lengths ``lab``, ``lbc``, ``lca``): an endpoint strictly inside,
+    or a proper crossing of an edge; touching the boundary, or running along an edge, is
+    not."""
     for x, y in ((px, py), (qx, qy)):
         if (
             s * _side(ax, ay, bx, by, x, y) > EPS * lab
@@ -117,61 +116,199 @@ def _crosses(ax, ay, bx, by, cx, cy, s, px, py, qx, qy):
             and s * _side(cx, cy, ax, ay, x, y) > EPS * lca
         ):
             return True
-    lpq = np.hypot(qx - px, qy - py)
+    tol_s = EPS * lpq
     for ex, ey, fx, fy, le in ((ax, ay, bx, by, lab), (bx, by, cx, cy, lbc), (cx, cy, ax, ay, lca)):
         d1 = _side(ex, ey, fx, fy, px, py)
         d2 = _side(ex, ey, fx, fy, qx, qy)
+        tol_e = EPS * le
+        if not ((d1 > tol_e and d2 < -tol_e) or (d1 < -tol_e and d2 > tol_e)):
+            continue
         d3 = _side(px, py, qx, qy, ex, ey)
         d4 = _side(px, py, qx, qy, fx, fy)
-        tol_e, tol_s = EPS * le, EPS * lpq
-        if ((d1 > tol_e and d2 < -tol_e) or (d1 < -tol_e and d2 > tol_e)) and (
-            (d3 > tol_s and d4 < -tol_s) or (d3 < -tol_s and d4 > tol_s)
-        ):
+        if (d3 > tol_s and d4 < -tol_s) or (d3 < -tol_s and d4 > tol_s):
             return True
     return False
 
 
-@nb.njit(cache=True, nogil=True, inline="always")
-def _behind(p, q, normal, offset, eye_side, k):
-    """Whether both ends of a segment lie beyond triangle k's plane, seen from the eye
-    (the eye on side ``eye_side`` of n . x = offset): then it cannot hide any of it."""
-    a = normal[k, 0] * p[0] + normal[k, 1] * p[1] + normal[k, 2] * p[2] - offset[k]
-    b = normal[k, 0] * q[0] + normal[k, 1] * q[1] + normal[k, 2] * q[2] - offset[k]
-    tol = 1e-9 * (abs(offset[k]) + np.sqrt(normal[k, 0] ** 2 + normal[k, 1] ** 2 + normal[k, 2] ** 2))
-    return eye_side[k] * a < -tol and eye_side[k] * b < -tol
-
-
 @nb.njit(cache=True, nogil=True)
-def crossed(u, v, start, segs, su0, sv0, su1, sv1, p0, p1, normal, offset, eye_side, cols, out):
-    """``out[k]`` = 1 where a segment listed in a cell under triangle k's bounding box
-    (`cell_lists`) meets the triangle's open interior (`_crosses`) and does not lie wholly
-    beyond its plane (``p0``, ``p1``: the segments' ends in 3-D; ``normal``, ``offset``,
-    ``eye_side``: each triangle's plane and the side the eye is on)."""
+def classify(
+    tri,
+    eye,
+    right,
+    up,
+    forward,
+    scale,
+    near,
+    grid,
+    start,
+    segs,
+    su0,
+    sv0,
+    su1,
+    sv1,
+    p0,
+    p1,
+    normal,
+    offset,
+    img_scale,
+    flag,
+    outside,
+    size,
+    centre,
+):
+    """For each triangle ``tri[k]`` (3 corners, bounding-sphere frame): project it into
+    mask cells (u right, v down; ``scale`` cells per unit of the image plane at depth 1,
+    one cell of margin, the image spanning [1, grid + 1]); ``flag[k]`` = 1 if a corner is
+    within ``near`` of the eye plane or behind it, or a contour segment not wholly beyond
+    its plane (``normal[k]``, ``offset[k]``) crosses its interior (`_crosses`);
+    ``outside[k]`` = 1 if it lies wholly outside the image; ``size[k]`` its longest
+    projected edge in cells (inf if it reaches behind the eye); and, if ``img_scale`` > 0,
+    ``centre[k]`` = 1 if it holds a pixel centre of the image with ``img_scale`` pixels per
+    cell."""
+    cols = grid + 2
     rows = (len(start) - 1) // cols
-    for k in range(u.shape[0]):
-        out[k] = 0
-        ax, ay, bx, by, cx, cy = u[k, 0], v[k, 0], u[k, 1], v[k, 1], u[k, 2], v[k, 2]
-        area = _side(ax, ay, bx, by, cx, cy)
-        if area == 0.0 or not np.isfinite(area):
+    uu = np.empty(3)
+    vv = np.empty(3)
+    stamp = np.full(len(su0), -1, np.int64)
+    slen = np.hypot(su1 - su0, sv1 - sv0)
+    for k in range(tri.shape[0]):
+        flag[k] = 0
+        outside[k] = 0
+        centre[k] = 0
+        behind = False
+        for j in range(3):
+            x = tri[k, j, 0] - eye[0]
+            y = tri[k, j, 1] - eye[1]
+            z = tri[k, j, 2] - eye[2]
+            d = x * forward[0] + y * forward[1] + z * forward[2]
+            if d <= near:
+                behind = True
+                d = 1.0
+            uu[j] = (x * right[0] + y * right[1] + z * right[2]) / d * scale + grid / 2 + 1.0
+            vv[j] = grid / 2 + 1.0 - (x * up[0] + y * up[1] + z * up[2]) / d * scale
+        if behind:
+            flag[k] = 1
+            size[k] = np.inf
             continue
-        s = 1.0 if area > 0 else -1.0
-        c0 = max(0, int(np.floor(min(ax, bx, cx))))
-        c1 = min(cols - 1, int(np.floor(max(ax, bx, cx))))
-        r0 = max(0, int(np.floor(min(ay, by, cy))))
-        r1 = min(rows - 1, int(np.floor(max(ay, by, cy))))
+        ax, ay, bx, by, cx, cy = uu[0], vv[0], uu[1], vv[1], uu[2], vv[2]
+        umin, umax = min(ax, bx, cx), max(ax, bx, cx)
+        vmin, vmax = min(ay, by, cy), max(ay, by, cy)
+        if umax < 1.0 or vmax < 1.0 or umin > grid + 1.0 or vmin > grid + 1.0:
+            outside[k] = 1
+            size[k] = 0.0
+            continue
+        twice = _side(ax, ay, bx, by, cx, cy)
+        lab = np.hypot(bx - ax, by - ay)
+        lbc = np.hypot(cx - bx, cy - by)
+        lca = np.hypot(ax - cx, ay - cy)
+        size[k] = max(lab, lbc, lca)
+        if twice == 0.0 or not np.isfinite(twice):
+            continue
+        s = 1.0 if twice > 0 else -1.0
+        eye_side = normal[k, 0] * eye[0] + normal[k, 1] * eye[1] + normal[k, 2] * eye[2] - offset[k]
+        eye_side = 1.0 if eye_side > 0 else -1.0
+        c0 = max(0, int(np.floor(umin)))
+        c1 = min(cols - 1, int(np.floor(umax)))
+        r0 = max(0, int(np.floor(vmin)))
+        r1 = min(rows - 1, int(np.floor(vmax)))
         found = False
         for r in range(r0, r1 + 1):
             for c in range(c0, c1 + 1):
                 cell = r * cols + c
                 for j in range(start[cell], start[cell + 1]):
                     g = segs[j]
-                    if _behind(p0[g], p1[g], normal, offset, eye_side, k):
+                    if stamp[g] == k:  # a segment through several cells: tested once
                         continue
-                    if _crosses(ax, ay, bx, by, cx, cy, s, su0[g], sv0[g], su1[g], sv1[g]):
+                    stamp[g] = k
+                    if max(su0[g], su1[g]) <= umin or min(su0[g], su1[g]) >= umax:
+                        continue
+                    if max(sv0[g], sv1[g]) <= vmin or min(sv0[g], sv1[g]) >= vmax:
+                        continue
+                    if _behind_side(p0[g], p1[g], normal, offset, eye_side, k):
+                        continue
+                    if _crosses(
+                        ax,
+                        ay,
+                        bx,
+                        by,
+                        cx,
+                        cy,
+                        s,
+                        lab,
+                        lbc,
+                        lca,
+                        su0[g],
+                        sv0[g],
+                        su1[g],
+                        sv1[g],
+                        slen[g],
+                    ):
                         found = True
                         break
                 if found:
                     break
             if found:
                 break
-        out[k] = 1 if found else 0
+        flag[k] = 1 if found else 0
+        if img_scale > 0 and not found:
+            centre[k] = _holds(
+                (ax - 1.0) * img_scale,
+                (ay - 1.0) * img_scale,
+                (bx - 1.0) * img_scale,
+                (by - 1.0) * img_scale,
+                (cx - 1.0) * img_scale,
+                (cy - 1.0) * img_scale,
+                s,
+            )
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def _behind_side(p, q, normal, offset, eye_side, k):
+    a = normal[k, 0] * p[0] + normal[k, 1] * p[1] + normal[k, 2] * p[2] - offset[k]
+    b = normal[k, 0] * q[0] + normal[k, 1] * q[1] + normal[k, 2] * q[2] - offset[k]
+    tol = 1e-9 * (
+        abs(offset[k]) + np.sqrt(normal[k, 0] ** 2 + normal[k, 1] ** 2 + normal[k, 2] ** 2)
+    )
+    return eye_side * a < -tol and eye_side * b < -tol
+
+
+@nb.njit(cache=True, nogil=True)
+def _holds(ax, ay, bx, by, cx, cy, s):
+    """1 if the triangle (image pixels, orientation s) holds a pixel centre strictly
+    inside."""
+    c0 = int(np.ceil(min(ax, bx, cx) - 0.5))
+    c1 = int(np.floor(max(ax, bx, cx) - 0.5))
+    r0 = int(np.ceil(min(ay, by, cy) - 0.5))
+    r1 = int(np.floor(max(ay, by, cy) - 0.5))
+    for r in range(r0, r1 + 1):
+        y = r + 0.5
+        for c in range(c0, c1 + 1):
+            x = c + 0.5
+            if (
+                s * _side(ax, ay, bx, by, x, y) > 0.0
+                and s * _side(bx, by, cx, cy, x, y) > 0.0
+                and s * _side(cx, cy, ax, ay, x, y) > 0.0
+            ):
+                return 1
+    return 0
+
+
+@nb.njit(cache=True, nogil=True)
+def solid_angles(tri, e, out):
+    """``out[k]`` = |Omega| of triangle k from ``e`` (Van Oosterom & Strackee:
+    tan(Omega / 2) = a.(b x c) / (|a||b||c| + (a.b)|c| + (a.c)|b| + (b.c)|a|))."""
+    for k in range(tri.shape[0]):
+        ax, ay, az = tri[k, 0, 0] - e[0], tri[k, 0, 1] - e[1], tri[k, 0, 2] - e[2]
+        bx, by, bz = tri[k, 1, 0] - e[0], tri[k, 1, 1] - e[1], tri[k, 1, 2] - e[2]
+        cx, cy, cz = tri[k, 2, 0] - e[0], tri[k, 2, 1] - e[1], tri[k, 2, 2] - e[2]
+        la = np.sqrt(ax * ax + ay * ay + az * az)
+        lb = np.sqrt(bx * bx + by * by + bz * bz)
+        lc = np.sqrt(cx * cx + cy * cy + cz * cz)
+        num = ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx)
+        den = (
+            la * lb * lc
+            + (ax * bx + ay * by + az * bz) * lc
+            + (ax * cx + ay * cy + az * cz) * lb
+            + (bx * cx + by * cy + bz * cz) * la
+        )
+        out[k] = abs(2.0 * np.arctan2(num, den))

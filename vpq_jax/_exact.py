@@ -91,7 +91,8 @@ class ExactView:
 
     @property
     def visible(self) -> np.ndarray:
-        return self.pixel_counts > 0
+        """(F,) the faces this view sees: a visible solid angle > 0 (converged) or a pixel."""
+        return self.solid_angles > 0 if self.converged else self.pixel_counts > 0
 
     @property
     def num_pixels(self) -> int:
@@ -129,16 +130,16 @@ class ExactRenderer:
     def geometry(self) -> _converged.Geometry:
         """The float64 triangles and edges of the converged pass (built once)."""
         if self._geometry is None:
-            geo = _converged.Geometry(self.mesh)
-            geo.crossings = _converged.find_crossings(geo, self._scene)
-            geo.outline = _converged.find_overlaps(geo)
-            self._geometry = geo
+            self._geometry = _converged.build_geometry(self.mesh, self._scene)
         return self._geometry
 
-    def converged(self, camera: Camera) -> _converged.Converged:
-        """Converged visible solid angles from ``camera`` (`vpq_jax._converged`)."""
+    def converged(
+        self, camera: Camera, image: tuple[np.ndarray, np.ndarray] | None = None
+    ) -> _converged.Converged:
+        """Converged visible solid angles from ``camera`` (`vpq_jax._converged`), helped
+        by the per-face pixel sums and counts of its item buffer if given."""
         return _converged.converged_angles(
-            self._scene, self.geometry(), self.mesh, camera, self.threads
+            self._scene, self.geometry(), self.mesh, camera, self.threads, image
         )
 
     def cast(self, camera: Camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -157,7 +158,7 @@ class ExactRenderer:
         # all zeros, a_0 = 4 pi
         step = None
         if converged:
-            res = self.converged(camera)
+            res = self.converged(camera, (sa, counts))
             sa, step = res.solid_angles, res.step
         return ExactView(
             solid_angles=sa,
@@ -184,12 +185,16 @@ def renderer(mesh: Mesh) -> ExactRenderer:
     return r
 
 
-def parse_resolution(resolution: int | str, image_resolution: int = IMAGE_RESOLUTION) -> tuple[int, bool]:
+def parse_resolution(
+    resolution: int | str, image_resolution: int = IMAGE_RESOLUTION
+) -> tuple[int, bool]:
     """The item buffer's side and whether the solid angles are converged, from a
     ``resolution`` of ``"auto"`` or a number of pixels."""
     if isinstance(resolution, str):
         if resolution.strip().lower() != AUTO:
-            raise CameraError(f"resolution must be 'auto' or a number of pixels, got {resolution!r}")
+            raise CameraError(
+                f"resolution must be 'auto' or a number of pixels, got {resolution!r}"
+            )
         return image_resolution, True
     return resolution, False
 

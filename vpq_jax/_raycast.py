@@ -265,6 +265,7 @@ def cast(
         omega = pixel_solid_angle(rays.focal, rays.x[cols] * rays.focal, rays.y[rows] * rays.focal)
         sums.add(old, -omega, -1)
         sums.add(new, omega, 1)
+        sums.sa[sums.counts == 0] = 0.0  # no rounding residue where every pixel moved away
     return ids, sums.sa, sums.counts
 
 

@@ -25,10 +25,12 @@ EXACT_MEASURES = ("entropy", "entropy_background", "kl", "heuristic")
 # The measures that carry an error estimate (the heuristic is defined on its image's
 # pixels: it has none), each reported as "<name>_error".
 ERROR_MEASURES = ("entropy", "entropy_background", "kl")
-# A converged value's error is estimated from the change of one subdivision level (the
-# view's ``step``): the error falls by about this factor per level (4.5 measured in lucy's
-# KL, levels 0 to 3), so the level's own error is the change / (ratio - 1).
-LEVEL_RATIO = 4.0
+# A converged value's error is estimated from the change of its last subdivision level
+# (the view's ``step``): where a contour crosses a piece of a face, the piece's centroid
+# ray errs by up to its area, and cutting it in four halves that error (measured: the
+# change of KL from level L - 1 to L ~ the error left at L - 1 / 2), so the error left is
+# about the change itself. The estimate is |M - M_coarse| plus the root sum of squares of
+# the faces' first-order changes (which the total may hide by cancelling).
 # Relative floor of every estimate: float32 rounding of sums over ~1e5 faces.
 ERROR_FLOOR = 2e-6
 
@@ -90,13 +92,13 @@ def _step_terms(sa, step, areas):
 
 
 def _converged_errors(mesh: Mesh, view: ExactView) -> dict[str, float]:
-    """Error estimates of a converged view's `ERROR_MEASURES`: (|M - M_coarse| + 2 rss) /
-    (`LEVEL_RATIO` - 1), plus `ERROR_FLOOR` |M|; 0 for a view that sees nothing."""
+    """Error estimates of a converged view's `ERROR_MEASURES`: |M - M_coarse| + rss, plus
+    `ERROR_FLOOR` |M|; 0 for a view that sees nothing."""
     fine, coarse, rss = (
         np.asarray(x, np.float64)
         for x in _step_terms(view.solid_angles, view.step, mesh.area_fractions)
     )
-    err = (np.abs(fine - coarse) + 2.0 * rss) / (LEVEL_RATIO - 1.0) + ERROR_FLOOR * np.abs(fine)
+    err = np.abs(fine - coarse) + rss + ERROR_FLOOR * np.abs(fine)
     empty = not np.any(view.solid_angles > 0)
     return {
         k: 0.0 if empty or not np.isfinite(e) else float(e)
@@ -114,7 +116,9 @@ def measure_errors(mesh: Mesh, view: ExactView, values: dict[str, float]) -> dic
         ref = _scores_of(mesh, conv)
         for k in ERROR_MEASURES:
             gap = abs(values[k] - ref[k])
-            err[k] = err[k] + gap if np.isfinite(gap) else (0.0 if values[k] == ref[k] else float("inf"))
+            err[k] = (
+                err[k] + gap if np.isfinite(gap) else (0.0 if values[k] == ref[k] else float("inf"))
+            )
     return {f"{k}_error": err[k] for k in ERROR_MEASURES}
 
 
@@ -146,7 +150,7 @@ def view_measures(mesh: Mesh, view: ExactView, *, errors: bool = True) -> dict[s
     each one's error, ``"<measure>_error"`` (`measure_errors`; for an item buffer of a
     fixed resolution this computes the converged values too)."""
     res = _scores_of(mesh, view)
-    res["visible_faces"] = int(np.count_nonzero(view.solid_angles > 0))
+    res["visible_faces"] = int(np.count_nonzero(view.visible))
     if errors:
         res.update(measure_errors(mesh, view, res))
     return res

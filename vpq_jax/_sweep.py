@@ -93,17 +93,18 @@ def _step_terms(sa, step, areas):
 
 def _converged_errors(mesh: Mesh, view: ExactView) -> dict[str, float]:
     """Error estimates of a converged view's `ERROR_MEASURES`: |M - M_coarse| + rss, plus
-    `ERROR_FLOOR` |M|; 0 for a view that sees nothing."""
+    `ERROR_FLOOR` |M|; 0 for a view that sees nothing, +inf if only the coarser level
+    sees nothing (there is then no estimate of how far off the value is)."""
+    if not np.any(view.solid_angles > 0):
+        return dict.fromkeys(ERROR_MEASURES, 0.0)
     fine, coarse, rss = (
         np.asarray(x, np.float64)
         for x in _step_terms(view.solid_angles, view.step, mesh.area_fractions)
     )
-    err = np.abs(fine - coarse) + rss + ERROR_FLOOR * np.abs(fine)
-    empty = not np.any(view.solid_angles > 0)
-    return {
-        k: 0.0 if empty or not np.isfinite(e) else float(e)
-        for k, e in zip(ERROR_MEASURES, err, strict=True)
-    }
+    with np.errstate(invalid="ignore"):
+        err = np.abs(fine - coarse) + rss + ERROR_FLOOR * np.abs(fine)
+    err = np.where(np.isfinite(err), err, np.inf)
+    return {k: float(e) for k, e in zip(ERROR_MEASURES, err, strict=True)}
 
 
 def measure_errors(mesh: Mesh, view: ExactView, values: dict[str, float]) -> dict[str, float]:
@@ -130,6 +131,7 @@ def compile_scores(mesh: Mesh) -> None:
     _scores.lower(
         zeros, np.asarray(0.0), np.zeros(f, np.int64), 1.0, mesh.area_fractions, ~mesh.degenerate
     ).compile()
+    _step_terms.lower(zeros, zeros, mesh.area_fractions).compile()
 
 
 def _scores_of(mesh: Mesh, view: ExactView) -> dict[str, float]:

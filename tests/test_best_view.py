@@ -119,11 +119,22 @@ def test_result_records_the_search(two_boxes) -> None:
         res.trace[i, -1][None].repeat(res.trace.shape[1] - steps[i], axis=0),
         atol=1e-6 * mesh.radius,
     )
-    # the winner is the best exactly scored candidate, and its record is that view's
-    assert res.exact_value == pytest.approx(res.candidate_values.min())
+    # the winner is `choose`'s among the exactly scored candidates, and its record is that
+    # view's: converged values (the default) with their error estimates
+    args = (res.candidate_values, res.candidate_errors, res.candidate_soft_values, False)
+    i = _best_view.choose(*args)
+    np.testing.assert_array_equal(res.eye, res.candidate_eyes[i])
+    assert res.exact_value == res.candidate_values[i]
+    best = int(np.argmin(res.candidate_values))  # within the error bars of the best value
+    gap = res.exact_value - res.candidate_values[best]
+    assert gap <= res.exact_error + res.candidate_errors[best]
     again = vq.view_measures(mesh, vq.exact_view(mesh, res.eye))
+    assert res.view.converged
     assert res.exact_value == pytest.approx(again["kl"], rel=1e-6)
+    assert res.exact_error == pytest.approx(again["kl_error"], rel=1e-6)
     assert res.exact["entropy"] == pytest.approx(again["entropy"], rel=1e-6)
+    assert np.all(np.isfinite(res.candidate_errors)) and np.all(res.candidate_errors > 0)
+    assert res.summary()["exact_error"] == res.exact_error
 
 
 def test_two_boxes_beat_the_exact_sweep(two_boxes) -> None:
@@ -156,6 +167,7 @@ def test_heuristic_and_vmi(two_boxes) -> None:
     h = vq.best_view(mesh, "heuristic", model=model, resolution=512)
     assert h.exact_value >= v.max() - 0.02 * (v.max() - v.min())
     assert h.exact_value == pytest.approx(h.exact["heuristic"])
+    assert h.exact_error == 0.0  # defined on its image's pixels
     m = vq.best_view(mesh, "vmi", model=model, resolution=256)
     # exact VMI: the view's KL to p(z) of the 162 icosphere reference views
     ref_eyes = vq.viewpoints(mesh, vq.sphere_points(162, "icosphere"))
@@ -163,6 +175,7 @@ def test_heuristic_and_vmi(two_boxes) -> None:
     view = vq.exact_view(mesh, m.eye, resolution=256)
     p_z = sa.sum(0) / sa.sum()
     assert m.exact_value == pytest.approx(float(vq.kl(view.solid_angles, p_z)), rel=1e-5)
+    assert np.isnan(m.exact_error)  # no estimate for VMI
     # VMI of the reference views themselves agrees with vq.vmi on the same set
     ref_vmi = np.asarray(vq.vmi(sa))
     own = [float(vq.kl(s, p_z)) for s in sa[:5]]
@@ -211,6 +224,8 @@ def test_invariant_to_translation_and_scale() -> None:
         ({"distance": 0.5}, r"distance must be > 1 bounding radius"),
         ({"distance": (4.0, 2.0)}, r"min <= max"),
         ({"max_steps": 2.5}, r"max_steps must be an integer"),
+        ({"resolution": 4}, r"resolution must be 'auto' or an integer >= 8, got 4"),
+        ({"resolution": "fine"}, r"resolution must be 'auto' or an integer >= 8, got 'fine'"),
     ],
 )
 def test_bad_arguments(cube, kwargs, match) -> None:
@@ -243,3 +258,45 @@ def test_host_search_matches_the_jax_search(monkeypatch, form) -> None:
     np.testing.assert_allclose(got.start_eyes, ref.start_eyes)
     np.testing.assert_allclose(got.final_values, ref.final_values, rtol=1e-3, atol=1e-4)
     assert got.exact_value == pytest.approx(ref.exact_value, rel=1e-3)
+
+
+# `choose`: the decision among the candidates. Values, errors and soft values are made up
+# here so that each rule is met on its own; minimise (KL) unless said otherwise.
+@pytest.mark.parametrize(
+    ("values", "errors", "soft", "maximise", "expected"),
+    [
+        # the issue's lucy case (KL at 2048^2): two end points truly beat the coarse sample
+        # (last); apart by more than their error bars, the best value wins
+        ([1.1197, 1.1186, 1.1235], [4e-4, 4e-4, 4e-4], [1.087, 1.090, 1.080], False, 1),
+        # the two end points tied within their bars (0.0011 <= 0.0012): the better soft
+        # value of the two; the coarse sample, 0.0049 from the best, is not tied
+        ([1.1197, 1.1186, 1.1235], [6e-4, 6e-4, 6e-4], [1.087, 1.090, 1.080], False, 0),
+        # |a - b| == err_a + err_b (exact in binary) is a tie
+        ([1.0, 1.5], [0.25, 0.25], [0.9, 0.8], False, 1),
+        # just outside it is not
+        ([1.0, 1.5], [0.25, 0.2499], [0.9, 0.8], False, 0),
+        # only candidates tied with the best count: 2 is tied with 1 but not with 0
+        ([1.0, 1.25, 1.5], [0.125, 0.125, 0.125], [0.9, 0.8, 0.1], False, 1),
+        # maximise (entropy): larger is better for the values and the soft values
+        ([3.0, 3.25, 2.5], [0.0625, 0.0625, 0.0625], [3.1, 3.0, 9.0], True, 1),
+        ([3.0, 3.25, 2.5], [0.25, 0.0625, 0.0625], [3.1, 3.0, 9.0], True, 0),
+        # an unknown error (NaN, VMI) counts as 0: no tie unless equal
+        ([1.0, 1.001], [np.nan, np.nan], [0.9, 0.1], False, 0),
+        ([1.0, 1.0], [np.nan, np.nan], [0.9, 0.1], False, 1),
+        # an empty view (KL +inf) is never tied, whatever its bars
+        ([1.0, np.inf], [0.1, np.inf], [0.9, 0.1], False, 0),
+    ],
+)
+def test_choose(values, errors, soft, maximise, expected) -> None:
+    assert _best_view.choose(np.array(values), np.array(errors), np.array(soft), maximise) == (
+        expected
+    )
+
+
+def test_choose_never_picks_an_empty_view() -> None:
+    # entropy: an empty view's 0 ties with a view of one face (entropy 0 too), and has the
+    # better soft value; it still loses, unless every view is empty
+    values, errors, soft = np.array([0.0, 0.0]), np.zeros(2), np.array([0.0, 5.0])
+    assert _best_view.choose(values, errors, soft, True, np.array([False, True])) == 0
+    assert _best_view.choose(values, errors, soft, True, np.array([True, False])) == 1
+    assert _best_view.choose(values, errors, soft, True, np.array([True, True])) == 0

@@ -10,10 +10,13 @@ re-scoring of the best candidates.
    numba kernels), so the compiled program is the optimiser alone, the same for every
    mesh; it is compiled in a thread while the coarse sweep runs. Elsewhere (GPU, float64,
    the heuristic's surrogate) the whole soft model is one JAX program.
-3. The ``rescore`` best distinct end points, plus the best coarse sample, are rendered with
-   the exact pass (`exact_view`); the best exact value wins, and a view that sees nothing
-   never does (`_sweep.ranking`). So the answer is never worse, in the exact measure, than
-   the best coarse sample.
+3. The ``rescore`` best distinct end points, plus the best coarse sample, are scored with
+   the exact pass (`exact_view`: converged values by default, each with its error
+   estimate) and `choose` picks the answer: the best exact value, unless other candidates
+   are tied with it within their error bars, in which case the best soft value among them;
+   a view that sees nothing never wins (`_sweep.ranking`). So the answer is never worse, in
+   the exact measure and beyond the error bars, than the best coarse sample, and a gradient
+   end point that truly beats that sample is kept.
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ import optimistix as optx
 from jaxtyping import Float, Int
 
 from . import _kernel_jax, _minimise, _vmi
-from ._errors import EmptyViewError, VPQError, check_int
+from ._errors import EmptyViewError, VPQError, check_int, check_resolution
 from ._exact import ExactView, exact_view
 from ._measures import kl
 from ._mesh import Mesh, load_mesh
@@ -61,8 +64,12 @@ class BestView:
     Attributes:
         eye, direction, distance: the winning eye, its unit direction from the bounding
             sphere's centre and its distance in bounding radii.
-        value: soft value at ``eye``; exact_value: exact value (item buffer at
-            ``resolution``); exact: every exact measure there.
+        value: soft value at ``eye``; exact_value: exact value (converged under
+            ``resolution="auto"``, else the item buffer's); exact_error: its error estimate
+            (`vpq_jax.view_measures`; for an item buffer, its distance from the converged
+            value plus that value's estimate; 0 for the heuristic, exact on its image's
+            pixels; NaN for VMI, which has no estimate); exact: every exact measure there,
+            with the ``"<measure>_error"`` estimates.
         measure, maximise: the measure and whether larger is better.
         start_eyes, start_values: (S, 3), (S,) the starts and their soft values.
         final_eyes, final_values: (S, 3), (S,) where each start ended, soft values.
@@ -70,8 +77,9 @@ class BestView:
         iterations: (S,) solver steps per start.
         trace: (S, max_steps + 1, 3) eyes after each step (rows past a start's last step
             repeat its end point).
-        candidate_eyes, candidate_values: the exactly re-scored eyes and exact values; the
-            last one is the best coarse sample.
+        candidate_eyes, candidate_values, candidate_errors, candidate_soft_values: the
+            exactly re-scored eyes, their exact values, error estimates and soft values
+            (what `choose` decided by); the last one is the best coarse sample.
         coarse_eyes, coarse_values: the coarse soft sweep (for sphere plots).
         view: the exact view of ``eye``.
         seconds: wall time of the call; timings: per stage (build, starts, optimise,
@@ -83,6 +91,7 @@ class BestView:
     distance: float
     value: float
     exact_value: float
+    exact_error: float
     exact: dict[str, float]
     measure: str
     maximise: bool
@@ -95,6 +104,8 @@ class BestView:
     trace: Float[np.ndarray, "starts steps 3"]
     candidate_eyes: Float[np.ndarray, "candidates 3"]
     candidate_values: Float[np.ndarray, " candidates"]
+    candidate_errors: Float[np.ndarray, " candidates"]
+    candidate_soft_values: Float[np.ndarray, " candidates"]
     coarse_eyes: Float[np.ndarray, "coarse 3"]
     coarse_values: Float[np.ndarray, " coarse"]
     view: ExactView
@@ -111,6 +122,7 @@ class BestView:
             "distance": self.distance,
             "soft_value": self.value,
             "exact_value": self.exact_value,
+            "exact_error": self.exact_error,
             "exact": self.exact,
             "starts": [
                 {
@@ -339,14 +351,42 @@ def pick_separated(
 
 
 def exact_value(
-    mesh: Mesh, view: ExactView, measure: str, distance: float, resolution: int
-) -> tuple[float, dict[str, float]]:
-    """The exact value of ``measure`` for ``view`` and all exact measures."""
+    mesh: Mesh, view: ExactView, measure: str, distance: float, resolution: int | str
+) -> tuple[float, float, dict[str, float]]:
+    """The exact value of ``measure`` for ``view``, its error estimate, and all exact
+    measures with theirs (`view_measures`). The heuristic is defined on its image's pixels
+    (error 0); VMI, the KL to the reference views' distribution, has no estimate (NaN)."""
     values = view_measures(mesh, view)
     if measure == "vmi":
         ref = _vmi.exact_reference(mesh, distance, resolution)
         values["vmi"] = float(kl(view.solid_angles, ref))
-    return values[measure], values
+    error = values.get(f"{measure}_error", 0.0 if measure == "heuristic" else np.nan)
+    return values[measure], float(error), values
+
+
+def choose(
+    values: Float[np.ndarray, " n"],
+    errors: Float[np.ndarray, " n"],
+    soft_values: Float[np.ndarray, " n"],
+    maximise: bool,
+    empty: np.ndarray | None = None,
+) -> int:
+    """The candidate `best_view` returns, from the exact ``values`` of the candidates, their
+    error estimates and their soft values: the best exact value (`_sweep.best_index`; a
+    view that sees nothing, ``empty``, only if all are), unless other candidates are tied
+    with it within the error bars, |a - b| <= err_a + err_b; then the one among those with
+    the best soft value (the first among equals). An error that is not known (NaN) counts
+    as 0: that candidate ties only with an equal value."""
+    v = np.asarray(values, np.float64).reshape(-1)
+    err = np.nan_to_num(np.abs(np.asarray(errors, np.float64).reshape(-1)), nan=0.0)
+    e = np.zeros(len(v), bool) if empty is None else np.asarray(empty, bool).reshape(-1)
+    best = best_index(v, maximise, e)
+    if e[best] or not np.isfinite(v[best]):
+        return best
+    with np.errstate(invalid="ignore"):
+        tied = ~e & np.isfinite(v) & (np.abs(v - v[best]) <= err + err[best])
+    idx = np.flatnonzero(tied)  # holds best
+    return int(idx[best_index(np.asarray(soft_values, np.float64)[idx], maximise)])
 
 
 def best_view(
@@ -361,7 +401,7 @@ def best_view(
     separation: float | None = None,
     rescore: int = 4,
     max_steps: int = 100,
-    resolution: int = 512,
+    resolution: int | str = "auto",
     progress: Callable[[str], None] | None = None,
 ) -> BestView:
     """Best viewpoint of ``mesh`` for ``measure`` by multi-start gradient search.
@@ -382,11 +422,13 @@ def best_view(
             spacing, ``2 sqrt(4 pi / coarse)``).
         rescore: how many of the best distinct end points are scored exactly.
         max_steps: solver steps per start.
-        resolution: image side of the exact pass.
+        resolution: the exact pass's: ``"auto"`` (converged values; the heuristic and
+            ``view`` from a 512x512 image) or an item buffer of that many pixels a side.
         progress: called with the name of each stage as it starts.
 
     Raises:
-        VPQError: unknown measure, bad counts or distances; `MeshError` for bad meshes.
+        VPQError: unknown measure, bad counts, resolution or distances; `MeshError` for
+            bad meshes.
         EmptyViewError: no exactly re-scored candidate sees the mesh (a flat mesh whose
             coarse sweep lies in its plane).
     """
@@ -397,9 +439,9 @@ def best_view(
         ("coarse", coarse, 1),
         ("rescore", rescore, 1),
         ("max_steps", max_steps, 1),
-        ("resolution", resolution, 8),
     ):
         check_int(name, v, low)
+    resolution = check_resolution("resolution", resolution, 8)
     if starts > coarse:
         raise VPQError(f"starts ({starts}) cannot exceed the coarse sweep's {coarse} views")
     lo, hi = distance_bounds(distance)
@@ -472,26 +514,29 @@ def best_view(
             view = exact_view(mesh, e, resolution=resolution)
             scored.append((*exact_value(mesh, view, measure, mid, resolution), view))
         exact_vals = np.array([s[0] for s in scored])
-        empty = np.array([s[1]["visible_faces"] == 0 for s in scored])
+        exact_errs = np.array([s[1] for s in scored])
+        empty = np.array([s[2]["visible_faces"] == 0 for s in scored])
         if empty.all():
             raise EmptyViewError(
                 f"none of the {len(cand)} candidate views sees the mesh (a flat mesh seen "
                 "edge-on from every start?); use a larger coarse sweep"
             )
-        win = best_index(exact_vals, maximise, empty)  # an empty view never wins
+        soft_cand = np.concatenate([final_values[best], values[picked[:1]]])
+        win = choose(exact_vals, exact_errs, soft_cand, maximise, empty)
         timings["rescore"] = time.perf_counter() - t0
 
     eye = cand[win]
     rel = eye - mesh.center
     dist = float(np.linalg.norm(rel))
-    soft_at = float(np.concatenate([final_values[best], values[picked[:1]]])[win])
+    soft_at = float(soft_cand[win])
     return BestView(
         eye=eye,
         direction=rel / dist,
         distance=dist / mesh.radius,
         value=soft_at,
         exact_value=float(exact_vals[win]),
-        exact=scored[win][1],
+        exact_error=float(exact_errs[win]),
+        exact=scored[win][2],
         measure=measure,
         maximise=maximise,
         start_eyes=coarse_eyes[picked],
@@ -503,9 +548,11 @@ def best_view(
         trace=np.asarray(paths, np.float64),
         candidate_eyes=cand,
         candidate_values=exact_vals,
+        candidate_errors=exact_errs,
+        candidate_soft_values=soft_cand,
         coarse_eyes=coarse_eyes,
         coarse_values=values,
-        view=scored[win][2],
+        view=scored[win][3],
         seconds=time.perf_counter() - t_start,
         timings=timings,
     )

@@ -30,3 +30,21 @@ def check_int(name: str, value: object, low: int) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
         raise VPQError(f"{name} must be an integer >= {low}, got {value!r}")
     return int(value)
+
+
+# The word for converged exact values (`vpq_jax._exact.AUTO`, which tests/test_cli.py checks
+# against this one: this module imports nothing of the package).
+AUTO = "auto"
+
+
+def check_resolution(name: str, value: object, low: int) -> int | str:
+    """An exact pass's ``resolution``: ``"auto"`` (converged values; any case, spaces
+    around it ignored) or an integer >= ``low`` (pixels a side); `VPQError` naming ``name``
+    otherwise."""
+    import numpy as np
+
+    if isinstance(value, str) and value.strip().lower() == AUTO:
+        return AUTO
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+        raise VPQError(f"{name} must be 'auto' or an integer >= {low}, got {value!r}")
+    return int(value)

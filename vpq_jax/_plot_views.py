@@ -79,7 +79,8 @@ def plot_search(result, center: np.ndarray, path: str | os.PathLike[str], title:
         Line2D([], [], color="grey", lw=1.5),
     ]
     names = [
-        f"best view: exact {result.measure} = {result.exact_value:.4g}",
+        f"best view: exact {result.measure} = {result.exact_value:.4g}"
+        + (f" ± {result.exact_error:.1g}" if np.isfinite(result.exact_error) else ""),
         f"{len(starts)} starts (best of the coarse sweep)",
         "gradient search paths",
     ]

@@ -61,11 +61,13 @@ _EXACT: weakref.WeakKeyDictionary[Mesh, dict] = weakref.WeakKeyDictionary()
 
 
 def exact_reference(
-    mesh: Mesh, distance_factor: float, resolution: int
+    mesh: Mesh, distance_factor: float, resolution: int | str = "auto"
 ) -> Float[np.ndarray, " faces"]:
-    """p(z) of the exact pass over the reference views (mesh face order), cached per mesh."""
+    """p(z) of the exact pass over the reference views (mesh face order) at ``resolution``
+    (``"auto"``: converged solid angles, `exact_view`), cached per mesh."""
     cache = _EXACT.setdefault(mesh, {})
-    key = (round(float(distance_factor), 9), int(resolution))
+    res = resolution if isinstance(resolution, str) else int(resolution)
+    key = (round(float(distance_factor), 9), res)
     if key not in cache:
         eyes = reference_eyes(mesh, distance_factor)
         total = np.zeros(mesh.num_faces)

@@ -4,7 +4,10 @@ exact re-scoring, bad arguments.
 Reference values (cube, 3 bounding radii): the first KL view is a corner (three faces
 seen equally); its antipodal corner sees the other three, so the mixture of the two is
 close to the area distribution (mixture KL near 0; exactly 0 for a far camera) and a
-third view can only add noise. The exact curves are recomputed here from item buffers.
+third view can only add noise. The exact curves are recomputed here from exact views.
+Error estimates of the mixture KL: against the closed form of a convex mesh (every face seen
+is wholly visible, so its solid angle is the analytic one, Van Oosterom & Strackee in
+`conftest.triangle_solid_angle`).
 """
 
 from __future__ import annotations
@@ -12,8 +15,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
+from conftest import triangle_solid_angle
 
 import vpq_jax as vq
+from vpq_jax import _select
 
 
 def _nonuniform_cube() -> trimesh.Trimesh:
@@ -66,6 +71,17 @@ def test_curves_recomputed_exactly(cubes) -> None:
         ref = float(vq.mixture_kl(sa[: i + 1], mesh.face_areas))
         assert sel.exact_kl_curve[i] == pytest.approx(ref, rel=1e-5, abs=1e-7)
         assert sel.exact_values[i] == pytest.approx(float(vq.kl(sa[i], mesh.face_areas)), rel=1e-5)
+    # converged values (the default), each with a positive error estimate; a cube's faces
+    # are wholly visible or hidden, so the values are analytic and the estimates tiny
+    for errors in (sel.exact_kl_curve_errors, sel.exact_errors):
+        assert errors.shape == (3,) and np.all(errors > 0) and np.all(errors < 1e-4)
+    assert (
+        sel.exact_kl == sel.exact_kl_curve[-1]
+        and sel.exact_kl_error == sel.exact_kl_curve_errors[-1]
+    )
+    summary = sel.summary()
+    assert summary["exact_errors"] == sel.exact_errors.tolist()
+    assert summary["exact_kl_curve_errors"] == sel.exact_kl_curve_errors.tolist()
     # a third view after two antipodal corners raises the mixture KL: reported
     assert sel.kl_curve[2] > sel.kl_curve[1] and sel.increases == [2]
     # the soft curve follows the exact one
@@ -127,9 +143,61 @@ def test_invariant_to_translation_and_scale(boxes) -> None:
         ({"candidates": 1}, r"candidates must be an integer >= 2"),
         ({"distance": (2.0, 4.0)}, r"fixed distance"),
         ({"distance": 1.0}, r"distance must be > 1"),
+        ({"resolution": 0}, r"resolution must be 'auto' or an integer >= 8, got 0"),
+        ({"resolution": "coarse"}, r"resolution must be 'auto' or an integer >= 8"),
     ],
 )
 def test_bad_arguments(cubes, kwargs, match) -> None:
     mesh, model = cubes[0]
     with pytest.raises(vq.VPQError, match=match):
         vq.select_views(mesh, model=model, **kwargs)
+
+
+@pytest.fixture(scope="module")
+def ball():
+    """A convex mesh: from outside, every face is wholly visible or wholly hidden."""
+    return vq.load_mesh(trimesh.creation.icosphere(subdivisions=3), name="ball")
+
+
+def _analytic_mixture(mesh, eyes) -> float:
+    """Mixture KL of a convex mesh's views from the analytic solid angles of the faces
+    that face each eye (the others are hidden)."""
+    tri = mesh.vertices[mesh.faces]
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    rows = []
+    for e in eyes:
+        front = np.einsum("ij,ij->i", normal, tri[:, 0] - e) < 0
+        rows.append(np.where(front, triangle_solid_angle(e, tri), 0.0))
+    return float(vq.mixture_kl(np.stack(rows), mesh.face_areas))
+
+
+@pytest.mark.parametrize("resolution", ["auto", 64, 256])
+def test_mixture_error_covers_the_closed_form(ball, resolution) -> None:
+    eyes = vq.viewpoints(ball, vq.sphere_points(3), 2.5)
+    truth = _analytic_mixture(ball, eyes)
+    views = [vq.exact_view(ball, e, resolution=resolution) for e in eyes]
+    value = float(vq.mixture_kl(np.stack([v.solid_angles for v in views]), ball.face_areas))
+    error = _select.mixture_error(ball, views, value)
+    assert abs(value - truth) <= error
+    if resolution == "auto":  # analytic values: the estimate is at the float floor
+        assert error < 1e-5 * truth
+    else:  # the item buffer's error, and not far above it (4x, the issue's bound)
+        assert error <= 4 * abs(value - truth) + 1e-4 * truth
+
+
+def test_errors_off_and_at_a_given_resolution(cubes) -> None:
+    """errors=False: NaN estimates (no converged views computed); an item buffer's
+    estimates cover its distance from the converged curve."""
+    mesh, model = cubes[1]
+    kw = dict(model=model, candidates=42)
+    off = vq.select_views(mesh, 2, resolution=32, errors=False, **kw)
+    assert np.isnan(off.exact_kl_curve_errors).all() and np.isnan(off.exact_errors).all()
+    on = vq.select_views(mesh, 2, resolution=32, **kw)
+    np.testing.assert_array_equal(on.eyes, off.eyes)  # the same selection
+    views = [vq.exact_view(mesh, e) for e in on.eyes]
+    sa = np.stack([v.solid_angles for v in views])
+    for i in range(2):
+        converged = float(vq.mixture_kl(sa[: i + 1], mesh.face_areas))
+        assert abs(on.exact_kl_curve[i] - converged) <= on.exact_kl_curve_errors[i]
+        single = vq.view_measures(mesh, views[i])["kl"]
+        assert abs(on.exact_values[i] - single) <= on.exact_errors[i]

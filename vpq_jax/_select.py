@@ -4,7 +4,8 @@ Greedy: the first view is the minimum-KL candidate; each further view is the can
 whose mixture with the views already chosen, (sum_j p(.|v_j) + p(.|v)) / (k + 1), has the
 least KL to the true area distribution q. ``refine`` moves each new view by gradient
 descent on that mixture KL (earlier views fixed); ``joint`` then optimises all views
-together. Search values come from the soft model; the chosen views are re-scored exactly.
+together. Search values come from the soft model; the chosen views are re-scored exactly
+(converged values by default, each with an error estimate).
 
 A view that sees nothing has no distribution: it is left out of a mixture (as in
 `mixture_kl`), a candidate that sees nothing scores +inf, a faint one (under a pixel) the
@@ -26,11 +27,12 @@ from jaxtyping import Array, Float
 
 from . import _minimise
 from ._best_view import distance_bounds, model_for
-from ._errors import EmptyViewError, VPQError, check_int
-from ._exact import exact_view
-from ._measures import kl, mixture_kl, plogq, safe_normalise
+from ._errors import EmptyViewError, VPQError, check_int, check_resolution
+from ._exact import ExactView, exact_view
+from ._measures import mixture_kl, plogq, safe_normalise
 from ._mesh import Mesh, load_mesh
 from ._soft import SoftModel
+from ._sweep import ERROR_MEASURES, measure_errors, view_measures
 from ._viewpoints import ICOSPHERE_COUNTS, sphere_points
 
 DEFAULT_THRESHOLD = 0.01  # nats; used when neither n nor threshold is given
@@ -46,15 +48,19 @@ class Selection:
     Attributes:
         eyes, directions: (n, 3) chosen eyes (world) and unit directions, in order.
         kl_curve: (n,) soft mixture KL after each added view (the paper's Fig. 8).
-        exact_kl_curve: (n,) the same from the exact pass at the greedy eyes.
+        exact_kl_curve: (n,) the same from the exact pass at the greedy eyes (converged
+            under ``resolution="auto"``); exact_kl_curve_errors: (n,) their error estimates
+            (`mixture_error`; NaN without ``errors``).
         greedy_eyes: (n, 3) the greedy (and refined) views, before joint optimisation;
             ``eyes`` is the same unless the joint optimisation was kept.
-        exact_kl: exact mixture KL of ``eyes``.
-        exact_values: (n,) exact KL of each of ``eyes`` alone.
+        exact_kl, exact_kl_error: exact mixture KL of ``eyes`` and its error estimate.
+        exact_values, exact_errors: (n,) exact KL of each of ``eyes`` alone and its error
+            estimate (`vpq_jax.view_measures`).
         increases: indices of the steps at which the mixture KL went up (soft).
         stop: why selection stopped: "n", "threshold" or "max_views".
         joint: None, or the joint optimisation's soft and exact mixture KL before and
-            after and whether it was kept (only if it did not raise the exact mixture KL).
+            after (with the exact values' error estimates) and whether it was kept (only if
+            it did not raise the exact mixture KL).
         seconds, timings: wall time in total and per stage.
     """
 
@@ -62,9 +68,12 @@ class Selection:
     directions: Float[np.ndarray, "n 3"]
     kl_curve: Float[np.ndarray, " n"]
     exact_kl_curve: Float[np.ndarray, " n"]
+    exact_kl_curve_errors: Float[np.ndarray, " n"]
     greedy_eyes: Float[np.ndarray, "n 3"]
     exact_kl: float
+    exact_kl_error: float
     exact_values: Float[np.ndarray, " n"]
+    exact_errors: Float[np.ndarray, " n"]
     increases: list[int]
     stop: str
     joint: dict | None
@@ -77,9 +86,12 @@ class Selection:
             "directions": self.directions.tolist(),
             "kl_curve": self.kl_curve.tolist(),
             "exact_kl_curve": self.exact_kl_curve.tolist(),
+            "exact_kl_curve_errors": self.exact_kl_curve_errors.tolist(),
             "greedy_eyes": self.greedy_eyes.tolist(),
             "exact_kl": self.exact_kl,
+            "exact_kl_error": self.exact_kl_error,
             "exact_values": self.exact_values.tolist(),
+            "exact_errors": self.exact_errors.tolist(),
             "increases": self.increases,
             "stop": self.stop,
             "joint": self.joint,
@@ -196,7 +208,8 @@ def select_views(
     model: SoftModel | None = None,
     solver: optx.AbstractMinimiser | None = None,
     max_steps: int = 60,
-    resolution: int = 512,
+    resolution: int | str = "auto",
+    errors: bool = True,
     progress: Callable[[str], None] | None = None,
 ) -> Selection:
     """Greedy KL n-view selection (Sbert et al. 2005, Eq. 6).
@@ -220,16 +233,21 @@ def select_views(
         model, solver, max_steps: soft model (default `vpq_jax._best_view.build_model`),
             optimistix minimiser (BFGS by default) and its step limit for refinement (twice
             that for the joint optimisation).
-        resolution: image side of the exact re-scoring.
+        resolution: the exact re-scoring's: ``"auto"`` (converged values) or an item
+            buffer of that many pixels a side.
+        errors: estimate the exact values' errors (for an item buffer this computes the
+            converged views too); without, the ``*_error`` fields are NaN.
         progress: called with a stage name as each starts.
 
     Raises:
-        VPQError: bad counts, threshold or distance; `MeshError` for bad meshes.
+        VPQError: bad counts, threshold, resolution or distance; `MeshError` for bad
+            meshes.
         EmptyViewError: no candidate view sees the mesh (a flat mesh seen edge-on from
             every candidate).
     """
     t_start = time.perf_counter()
     check_selection(n, threshold, max_views, candidates, max_n)
+    resolution = check_resolution("resolution", resolution, 8)
     if n is not None and n > max_views:
         max_views = int(n)
     if n is None and threshold is None:
@@ -252,7 +270,7 @@ def select_views(
     bounds = jnp.asarray([lo, lo], dtype)
     total = jnp.zeros(model.log_q.shape, dtype)
     chosen: list[np.ndarray] = []
-    exact_rows: list[np.ndarray] = []  # the exact solid angles of each chosen view
+    exact_rows: list[ExactView] = []  # the exact view of each chosen one
     curve: list[float] = []
     increases: list[int] = []
     stop = "max_views" if n is None else "n"
@@ -285,11 +303,11 @@ def select_views(
         if seen is None:  # the soft model saw a view the exact pass does not: never pick it
             excluded[best] = True
             continue
-        eye, value, sa = seen
+        eye, value, view = seen
         if chosen and value > curve[-1]:
             increases.append(len(chosen))
         chosen.append(eye)
-        exact_rows.append(sa)
+        exact_rows.append(view)
         curve.append(value)
         p, penalty = _distribution(model, jnp.asarray(eye, dtype))
         total, fixed = total + p, fixed + float(penalty)
@@ -299,10 +317,9 @@ def select_views(
     greedy_eyes = eyes.copy()
     note("exact")
     t0 = time.perf_counter()
-    exact_p = np.stack(exact_rows)
-    exact_curve = np.array(
-        [float(mixture_kl(exact_p[: i + 1], mesh.area_fractions)) for i in range(len(eyes))]
-    )
+    curve_rows = [_mixture(mesh, exact_rows[: i + 1], errors) for i in range(len(eyes))]
+    exact_curve, curve_errors = (np.array(c) for c in zip(*curve_rows, strict=True))
+    exact_views, exact_kl, exact_kl_error = exact_rows, exact_curve[-1], curve_errors[-1]
     timings["exact"] = time.perf_counter() - t0
     joint_info = None
     if joint and len(eyes) > 1:
@@ -314,34 +331,39 @@ def select_views(
         jeyes = np.asarray(jeyes, np.float64)
         soft_before = float(_set_kl(model, jnp.asarray(eyes, dtype)))
         soft_after = float(_set_kl(model, jnp.asarray(jeyes, dtype)))
-        jp = _exact_distributions(mesh, jeyes, resolution)
+        jviews = [exact_view(mesh, e, resolution=resolution) for e in jeyes]
         exact_before = float(exact_curve[-1])
-        exact_after = float(mixture_kl(jp, mesh.area_fractions))
-        sees = bool(np.all(jp.sum(axis=1) > 0))  # never trade a view for an empty one
+        exact_after, after_error = _mixture(mesh, jviews, errors)
+        sees = all(v.solid_angles.sum() > 0 for v in jviews)  # never trade a view for none
         kept = bool(sees and np.isfinite(exact_after) and exact_after <= exact_before)
         joint_info = {
             "soft_before": soft_before,
             "soft_after": soft_after,
             "exact_before": exact_before,
+            "exact_before_error": float(curve_errors[-1]),
             "exact_after": exact_after,
+            "exact_after_error": after_error,
             "kept": kept,
             "steps": int(tr.steps[0]),
             "status": _minimise.status_names(tr.result)[0],
         }
         if kept:
-            eyes, exact_p = jeyes, jp
+            eyes, exact_views, exact_kl, exact_kl_error = jeyes, jviews, exact_after, after_error
         timings["joint"] = time.perf_counter() - t0
 
-    exact_values = np.array([float(kl(p, mesh.area_fractions)) for p in exact_p])
+    singles = [view_measures(mesh, v, errors=errors) for v in exact_views]
     rel = eyes - mesh.center
     return Selection(
         eyes=eyes,
         directions=rel / np.linalg.norm(rel, axis=1, keepdims=True),
         kl_curve=np.array(curve),
         exact_kl_curve=exact_curve,
-        exact_values=exact_values,
+        exact_kl_curve_errors=curve_errors,
+        exact_values=np.array([m["kl"] for m in singles]),
+        exact_errors=np.array([m.get("kl_error", np.nan) for m in singles]),
         greedy_eyes=greedy_eyes,
-        exact_kl=float(mixture_kl(exact_p, mesh.area_fractions)),
+        exact_kl=float(exact_kl),
+        exact_kl_error=float(exact_kl_error),
         increases=increases,
         stop=stop,
         joint=joint_info,
@@ -351,17 +373,47 @@ def select_views(
 
 
 def _first_seen(
-    mesh: Mesh, picks: list[tuple[np.ndarray, float]], resolution: int
-) -> tuple[np.ndarray, float, np.ndarray] | None:
-    """The first (eye, value) of ``picks`` whose exact view sees the mesh, with its exact
-    solid angles; None if none does."""
+    mesh: Mesh, picks: list[tuple[np.ndarray, float]], resolution: int | str
+) -> tuple[np.ndarray, float, ExactView] | None:
+    """The first (eye, value) of ``picks`` whose exact view sees the mesh, with that view;
+    None if none does."""
     for eye, value in picks:
-        sa = exact_view(mesh, eye, resolution=resolution).solid_angles
-        if sa.sum() > 0:
-            return eye, value, sa
+        view = exact_view(mesh, eye, resolution=resolution)
+        if view.solid_angles.sum() > 0:
+            return eye, value, view
     return None
 
 
-def _exact_distributions(mesh: Mesh, eyes: np.ndarray, resolution: int) -> np.ndarray:
-    """(n, F) exact visible solid angles of each eye."""
-    return np.stack([exact_view(mesh, e, resolution=resolution).solid_angles for e in eyes])
+def _mixture(mesh: Mesh, views: list[ExactView], errors: bool) -> tuple[float, float]:
+    """The exact mixture KL of ``views`` and (with ``errors``) its `mixture_error`, else
+    NaN."""
+    value = float(mixture_kl(np.stack([v.solid_angles for v in views]), mesh.area_fractions))
+    return value, mixture_error(mesh, views, value) if errors else float("nan")
+
+
+def _per_view(sa: Float[np.ndarray, "views faces"]) -> Float[np.ndarray, " faces"]:
+    """Sum of the views' distributions over faces (a view that sees nothing adds nothing,
+    as in `mixture_kl`): the mixture, up to a scale that no measure of `_sweep` sees."""
+    total = sa.sum(axis=1, keepdims=True)
+    return (sa / np.where(total > 0, total, 1.0)).sum(axis=0)
+
+
+def mixture_error(mesh: Mesh, views: list[ExactView], value: float) -> float:
+    """Error estimate of the exact mixture KL ``value`` of ``views``. The converged
+    mixture is one view to `measure_errors`: its solid angles the sum of the converged
+    views' distributions, its change from the next coarser level (``step``) the sum's
+    change when each view's solid angles drop theirs (each view renormalised, as the
+    mixture weighs views by their distributions). For item buffers, plus the distance of
+    ``value`` from the converged mixture KL (computing the converged views)."""
+    conv = [v.converged_view() for v in views]
+    fine = np.stack([c.solid_angles for c in conv])
+    if not np.any(fine > 0):
+        return 0.0
+    coarse = np.stack([np.maximum(c.solid_angles - c.step, 0.0) for c in conv])
+    mix, mix_coarse = _per_view(fine), _per_view(coarse)
+    as_view = dataclasses.replace(conv[0], solid_angles=mix, step=mix - mix_coarse)
+    # a converged view's estimate needs no values (`measure_errors`)
+    error = measure_errors(mesh, as_view, dict.fromkeys(ERROR_MEASURES, np.nan))["kl_error"]
+    if any(c is not v for c, v in zip(conv, views, strict=True)):
+        error += abs(value - float(mixture_kl(fine, mesh.area_fractions)))
+    return float(error)

@@ -147,7 +147,9 @@ def test_path_improves_what_it_optimises(boxes):
     views = boxes.center + 3 * boxes.radius * unit(
         np.array([[1, 0, 0.2], [0, 1, -0.3], [-1, 0, 0.4], [0, -1, 0.0]])
     )
-    path = vq.camera_path(boxes, views=views, frames=40, exact_initial=True, resolution=128)
+    path = vq.camera_path(
+        boxes, views=views, frames=40, exact_initial=True, resolution=128, errors=False
+    )
     w = path.weights
 
     def total(t):
@@ -167,11 +169,43 @@ def test_smooth_path_removes_noise(boxes):
     rng = np.random.default_rng(3)
     clean = c + 3 * r * _circle(40, tilt=0.5)
     noisy = clean + 0.05 * 3 * r * rng.standard_normal(clean.shape)  # 5 % of the radius
-    path = vq.smooth_path(boxes, noisy, closed=True, exact_initial=True, resolution=128)
+    path = vq.smooth_path(
+        boxes, noisy, closed=True, exact_initial=True, resolution=128, errors=False
+    )
     r0 = pt.mean_squared_second_difference(noisy, True)
     r1 = pt.mean_squared_second_difference(path.eyes, True)
     assert r0 / r1 > 10
     assert path.exact["kl"].mean() <= 1.02 * path.initial_exact["kl"].mean()
+
+
+def test_exact_frames_are_converged_with_error_bars(boxes):
+    """By default each frame's exact values are converged, with their error estimates,
+    the same as `exact_view` and `view_measures` give at that frame's eye and up vector;
+    coverage counts a face seen once any part of it is visible in a frame."""
+    from vpq_jax._path_exact import exact_frames
+
+    views = boxes.center + 3 * boxes.radius * unit(
+        np.array([[1, 0, 0.2], [0, 1, -0.3], [-1, 0, 0.4], [0, -1, 0.0]])
+    )
+    path = vq.camera_path(boxes, views=views, frames=40, max_steps=5)  # shapes as above
+    for k in ("kl", "entropy", "entropy_background"):
+        err = path.exact[f"{k}_error"]
+        assert err.shape == (40,) and np.all(np.isfinite(err)) and np.all(err > 0), k
+    view = vq.exact_view(boxes, path.eyes[3], up=path.up[3])
+    assert view.converged
+    m = vq.view_measures(boxes, view)
+    for k in ("kl", "kl_error", "entropy", "heuristic"):
+        assert path.exact[k][3] == pytest.approx(m[k], rel=1e-6), k
+    area = np.where(boxes.degenerate, 0.0, boxes.face_areas)
+    seen = np.zeros(boxes.num_faces, bool)
+    for i in range(2):
+        seen |= vq.exact_view(boxes, path.eyes[i], up=path.up[i]).solid_angles > 0
+    assert path.coverage[1] == pytest.approx(area[seen].sum() / area.sum())
+    # a given resolution, without errors: the item buffer's values alone
+    pinned = exact_frames(boxes, path.eyes[:2], path.up[:2], resolution=64, errors=False)
+    assert not any(k.endswith("_error") for k in pinned)
+    view = vq.exact_view(boxes, path.eyes[1], resolution=64, up=path.up[1])
+    assert pinned["kl"][1] == pytest.approx(vq.view_measures(boxes, view, errors=False)["kl"])
 
 
 def _boxes(scale=1.0, shift=(0.0, 0.0, 0.0)):
@@ -230,3 +264,5 @@ def test_bad_arguments(sphere):
         vq.camera_path(sphere, keyframes=kf, distance=(1.5, 2.0))
     with pytest.raises(vq.VPQError, match="at least 3 frames"):
         vq.smooth_path(sphere, kf[:2])
+    with pytest.raises(vq.VPQError, match=r"resolution must be 'auto' or an integer >= 8"):
+        vq.camera_path(sphere, keyframes=kf, resolution=4)

@@ -22,7 +22,7 @@ from jaxtyping import Float, Int
 
 from . import _kernel_jax, _minimise, _path_objective as po, _path_terms as pt
 from ._best_view import KERNEL_MIN_FACES, distance_bounds, model_for
-from ._errors import VPQError, check_int
+from ._errors import VPQError, check_int, check_resolution
 from ._mesh import Mesh, load_mesh
 from ._orient import up_vectors
 from ._path_exact import exact_frames
@@ -63,7 +63,9 @@ class CameraPath:
         measure: "kl" or "entropy", the quality measure of the objective.
         soft: (T,) the soft measure per frame.
         exact: per-frame exact measures ("kl", "entropy", "entropy_background",
-            "heuristic", "visible_faces"), each (T,), or None when not computed.
+            "heuristic", "visible_faces"; converged under ``resolution="auto"``) and the
+            error estimates "kl_error", "entropy_error", "entropy_background_error" (unless
+            ``errors=False``), each (T,), or None when not computed.
         coverage: (T,) cumulative fraction of the surface area seen (exact), or None.
         initial_eyes: (T, 3) the path the optimisation started from.
         initial_exact: the exact per-frame measures of ``initial_eyes``, with their
@@ -217,12 +219,13 @@ def _options(
     exact,
     exact_initial,
     resolution,
+    errors,
     progress,
 ) -> dict:
     """The checked options `camera_path` and `smooth_path` pass on to `_optimise_path`."""
     check_int("max_steps", max_steps, 1)
     check_int("coverage_frames", coverage_frames, 1)
-    check_int("resolution", resolution, 8)
+    resolution = check_resolution("resolution", resolution, 8)
     return dict(
         measure=_check_measure(measure),
         weights=_weights(weights),
@@ -232,6 +235,7 @@ def _options(
         exact=exact,
         exact_initial=exact_initial,
         resolution=resolution,
+        errors=bool(errors),
         note=progress or (lambda stage: None),
     )
 
@@ -254,7 +258,8 @@ def _optimise_path(
     coverage_frames: int,
     exact: bool,
     exact_initial: bool,
-    resolution: int,
+    resolution: int | str,
+    errors: bool,
     note: Callable[[str], None],
     timings: dict[str, float],
     t_start: float,
@@ -330,11 +335,10 @@ def _optimise_path(
     if exact:
         note("exact")
         t0 = time.perf_counter()
-        ex = exact_frames(mesh, eyes, up, resolution=resolution)
+        ex = exact_frames(mesh, eyes, up, resolution=resolution, errors=errors)
         if exact_initial:
-            ex0 = exact_frames(
-                mesh, init_eyes, up_vectors(init_eyes, targets, closed), resolution=resolution
-            )
+            up0 = up_vectors(init_eyes, targets, closed)
+            ex0 = exact_frames(mesh, init_eyes, up0, resolution=resolution, errors=errors)
         timings["exact"] = time.perf_counter() - t0
     names = pt.TERMS
 
@@ -381,7 +385,8 @@ def camera_path(
     coverage_frames: int = COVERAGE_FRAMES,
     exact: bool = True,
     exact_initial: bool = False,
-    resolution: int = 512,
+    resolution: int | str = "auto",
+    errors: bool = True,
     progress: Callable[[str], None] | None = None,
 ) -> CameraPath:
     """An exploration path around ``mesh``, optimised by gradient.
@@ -407,7 +412,10 @@ def camera_path(
             optimistix minimiser (BFGS by default) and its step limit.
         coverage_frames: how many frames, spread evenly, form the coverage term's mixture.
         exact, exact_initial: re-score the optimised (and the initial) path exactly.
-        resolution: image side of the exact pass.
+        resolution: the exact pass's: ``"auto"`` (converged values) or an item buffer of
+            that many pixels a side.
+        errors: estimate each exact value's error (for an item buffer this computes the
+            converged views too).
         progress: called with a stage name as each starts.
 
     Raises:
@@ -425,6 +433,7 @@ def camera_path(
         exact,
         exact_initial,
         resolution,
+        errors,
         progress,
     )
     if views is not None and keyframes is not None:
@@ -469,6 +478,7 @@ def camera_path(
                     model=model,
                     distance=0.5 * (lo + hi),
                     resolution=resolution,
+                    errors=False,  # only its eyes are used
                 )
             )
             view_eyes = np.asarray(sel.eyes, np.float64)
@@ -513,7 +523,8 @@ def smooth_path(
     coverage_frames: int = COVERAGE_FRAMES,
     exact: bool = True,
     exact_initial: bool = False,
-    resolution: int = 512,
+    resolution: int | str = "auto",
+    errors: bool = True,
     progress: Callable[[str], None] | None = None,
 ) -> CameraPath:
     """Smooth a given (recorded, jittery) path ``eyes`` (T, 3) while keeping its view
@@ -530,6 +541,7 @@ def smooth_path(
         exact,
         exact_initial,
         resolution,
+        errors,
         progress,
     )
     mesh = load_mesh(mesh)

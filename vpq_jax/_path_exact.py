@@ -19,14 +19,18 @@ def exact_frames(
     eyes: Float[np.ndarray, "T 3"],
     up: Float[np.ndarray, "T 3"] | None = None,
     *,
-    resolution: int = 512,
+    resolution: int | str = "auto",
+    errors: bool = True,
     progress: Callable[[int, int], None] | None = None,
 ) -> dict[str, np.ndarray]:
-    """Exact item-buffer measures at every frame of a path.
+    """Exact measures at every frame of a path, converged under ``resolution="auto"`` (else
+    those of an item buffer of that side).
 
     Returns a dict of (T,) arrays: "kl", "entropy", "entropy_background", "heuristic",
-    "visible_faces" and "coverage" (the fraction of the total area of the non-degenerate
-    faces seen by at least one pixel in frames 0..t)."""
+    "visible_faces", with ``errors`` their "<measure>_error" estimates (`view_measures`),
+    and "coverage": the fraction of the total area of the non-degenerate faces seen in
+    frames 0..t (a face is seen where its exact solid angle is positive: any part of it
+    visible when converged, at least one pixel in an item buffer)."""
     eyes = np.asarray(eyes, np.float64)
     ups = [None] * len(eyes) if up is None else list(np.asarray(up, np.float64))
     area = np.where(mesh.degenerate, 0.0, mesh.face_areas)
@@ -34,8 +38,8 @@ def exact_frames(
     rows: list[dict[str, float]] = []
     for i, e in enumerate(eyes):
         view = next(exact_views(mesh, e[None], resolution=resolution, up=ups[i]))
-        rows.append(view_measures(mesh, view))
-        seen |= view.pixel_counts > 0
+        rows.append(view_measures(mesh, view, errors=errors))
+        seen |= view.solid_angles > 0
         rows[-1]["coverage"] = float(area[seen].sum() / area.sum())
         if progress is not None:
             progress(i + 1, len(eyes))

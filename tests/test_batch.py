@@ -31,7 +31,14 @@ from conftest import triangle_solid_angle
 import vpq_jax as vq
 from vpq_jax._batch_inputs import BatchInputError, expand_inputs
 from vpq_jax._batch_job import MEASURES, BatchError, BatchOptions
-from vpq_jax._batch_store import JOURNAL_SUFFIX, LOCK_SUFFIX, ResultsError, read_results
+from vpq_jax._batch_store import (
+    COLUMNS,
+    JOURNAL_SUFFIX,
+    LOCK_SUFFIX,
+    ResultsError,
+    _arrow_schema,
+    read_results,
+)
 from vpq_jax._cli import main
 
 REPO = Path(__file__).resolve().parents[1]
@@ -139,12 +146,17 @@ def test_options_validation_and_key() -> None:
     a, b = BatchOptions(**SMALL), BatchOptions(**{**SMALL, "distance_factor": 3})
     assert a.key() == b.key() and json.loads(a.key())["starts"] == 4
     assert BatchOptions(measure="entropy").key() != BatchOptions().key()
+    # converged exact values by default; "auto" in any case is one key
+    assert BatchOptions().resolution == "auto" == json.loads(BatchOptions().key())["resolution"]
+    assert BatchOptions(resolution=" AUTO").key() == BatchOptions().key()
+    assert BatchOptions(resolution=512).key() != BatchOptions().key()
     for kwargs, pattern in [
         ({"measure": "beauty"}, r"unknown measure 'beauty'"),
         ({"select": 0}, r"select must be an integer >= 1"),
         ({"starts": 0}, r"starts must be an integer >= 1"),
         ({"starts": 20, "coarse": 12}, r"starts \(20\) cannot exceed .* 12 views"),
-        ({"resolution": 4}, r"resolution must be an integer >= 8"),
+        ({"resolution": 4}, r"resolution must be 'auto' or an integer >= 8, got 4"),
+        ({"resolution": "fine"}, r"resolution must be 'auto' or an integer >= 8, got 'fine'"),
         ({"samples": 6}, r"samples must be an integer >= 7"),
         ({"candidates": 1}, r"candidates must be an integer >= 2"),
         ({"distance_factor": 1.0}, r"distance_factor must be a number > 1"),
@@ -200,6 +212,11 @@ def test_inline_batch_rows(inline, meshes: Path) -> None:
         # two views see all six sides of a box: far closer to the area distribution
         assert row["selected_kl"] < 0.5 * row["exact_kl"]
         assert row["exact_value"] == row["exact_kl"] and row["measure"] == "kl"
+        assert row["exact_error"] == row["exact_kl_error"]
+        for key in ERROR_COLUMNS:  # the error estimates, positive numbers
+            assert isinstance(row[key], float) and 0 < row[key] < 0.05, key
+        assert len(row["selected_view_kl_error"]) == 2
+        assert all(0 < e < 0.05 for e in row["selected_view_kl_error"])
         assert row["distance"] == pytest.approx(3.0, rel=1e-6)
         assert row["seconds_total"] >= row["seconds_best_view"] > 0
         assert json.loads(row["options"]) == json.loads(
@@ -237,8 +254,13 @@ def test_rows_equal_direct_calls(inline, meshes: Path) -> None:
         assert row["eye"] == res.eye.tolist()
         assert row["exact_value"] == res.exact_value and row["soft_value"] == res.value
         assert row["exact_entropy"] == res.exact["entropy"]
+        assert row["exact_error"] == res.exact_error
+        for k in ("kl", "entropy", "entropy_background"):
+            assert row[f"exact_{k}_error"] == res.exact[f"{k}_error"]
         assert row["selected_eyes"] == sel.eyes.tolist()
         assert row["selected_kl"] == sel.exact_kl
+        assert row["selected_kl_error"] == sel.exact_kl_error
+        assert row["selected_view_kl_error"] == sel.exact_errors.tolist()
 
 
 def _closed_form_kl(mesh, eyes: np.ndarray) -> np.ndarray:
@@ -255,6 +277,57 @@ def _closed_form_kl(mesh, eyes: np.ndarray) -> np.ndarray:
     q = mesh.face_areas / mesh.total_area
     terms = np.where(p > 0, p * np.log(np.where(p > 0, p, 1.0) / q), 0.0)
     return terms.sum(axis=1)
+
+
+ERROR_COLUMNS = (
+    "exact_error",
+    "exact_kl_error",
+    "exact_entropy_error",
+    "exact_entropy_background_error",
+    "selected_kl_error",
+)
+
+
+@pytest.mark.parametrize("fmt", FORMATS)
+def test_results_of_an_older_version_are_read_and_resumed(meshes: Path, tmp_path: Path, fmt):
+    """A results file written before the error columns existed (this version's rows without
+    them, in that version's schema) is read with those columns null; a rerun with the same
+    options keeps its rows (same options, same results), and one under the new default,
+    converged values, replaces them with rows that have the errors. No row is lost."""
+    folder = tmp_path / "m"
+    folder.mkdir()
+    for box in _boxes(meshes)[:2]:
+        (folder / box.name).write_bytes(box.read_bytes())
+    out = tmp_path / f"r.{fmt}"
+
+    def run(**kw):
+        return vq.batch([folder], out, workers=0, progress=False, **{**SMALL, **kw})
+
+    first = run()
+    new = [c for c in COLUMNS if c.endswith("_error")]
+    assert set(new) == {*ERROR_COLUMNS, "selected_view_kl_error"}
+    old = [{k: v for k, v in r.items() if k not in new} for r in first.rows]
+    if fmt == "jsonl":
+        out.write_text("".join(json.dumps(r) + "\n" for r in old))
+    else:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        schema = pa.schema([f for f in _arrow_schema() if f.name not in new])
+        pq.write_table(pa.Table.from_pylist(old, schema=schema), out)
+    rows = read_results(out)
+    assert len(rows) == 2 and all(r[c] is None for r in rows for c in new)
+    kept = run()
+    assert (kept.skipped, kept.ok) == (2, 0)
+    assert [r["exact_kl"] for r in read_results(out)] == [r["exact_kl"] for r in first.rows]
+    converged = run(resolution="auto")
+    assert (converged.ok, converged.skipped) == (2, 0)
+    rows = read_results(out)
+    assert len(rows) == 2
+    for row in rows:
+        assert json.loads(row["options"])["resolution"] == "auto"
+        for c in ERROR_COLUMNS[:4]:  # (selected_kl_error: no --select here)
+            assert isinstance(row[c], float) and row[c] > 0, c
 
 
 def test_images_are_pictures_of_the_box(inline) -> None:
@@ -555,6 +628,7 @@ def test_box_rows_against_the_closed_form(killed_and_resumed, meshes: Path) -> N
         eye = np.array(row["eye"])
         at_eye = float(_closed_form_kl(mesh, eye)[0])
         assert abs(row["exact_kl"] - at_eye) < 1e-3, box.name
+        assert abs(row["exact_kl"] - at_eye) <= row["exact_kl_error"], box.name  # honest
         best = float(_closed_form_kl(mesh, mesh.center + 3.0 * mesh.radius * dirs).min())
         assert at_eye <= best + 3e-4, (box.name, at_eye, best)
 

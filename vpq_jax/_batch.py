@@ -177,7 +177,7 @@ def batch(
     starts: int = 16,
     coarse: int = 642,
     max_steps: int = 100,
-    resolution: int = 512,
+    resolution: int | str = "auto",
     samples: int | None = None,
     candidates: int = 2562,
     distance_factor: float = 3.0,

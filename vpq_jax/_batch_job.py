@@ -22,12 +22,15 @@ import warnings
 from typing import Any
 
 from ._batch_store import ResultsError, empty_row
-from ._errors import VPQError, check_int
+from ._errors import VPQError, check_int, check_resolution
 
 # `_best_view.MEASURES`, repeated here so that checking options does not import jax
 # (tests/test_batch.py checks that the two agree)
 MEASURES = ("kl", "entropy", "entropy_background", "heuristic", "vmi")
 _EXACT_FLOATS = ("kl", "entropy", "entropy_background", "heuristic", "vmi")
+# the exact measures with an error estimate (`_sweep.ERROR_MEASURES`, repeated for the same
+# reason), each stored as "exact_<measure>_error"
+_EXACT_ERRORS = ("kl", "entropy", "entropy_background")
 
 
 class BatchError(VPQError):
@@ -67,7 +70,9 @@ class BatchOptions:
         images: write a PNG of the best view.
         starts, coarse, max_steps: `best_view`'s multi-start count, coarse sweep size and
             solver step limit.
-        resolution: image side of the exact pass (and of the PNG).
+        resolution: the exact pass's: "auto" (converged values; the heuristic and the PNG
+            from a 512x512 image) or an item buffer of that many pixels a side (and the
+            PNG's).
         samples: sample views of the soft model (None: `_best_view.build_model`'s).
         candidates: candidate views of `select_views`.
         distance_factor: eye distance in bounding radii.
@@ -81,7 +86,7 @@ class BatchOptions:
     starts: int = 16
     coarse: int = 642
     max_steps: int = 100
-    resolution: int = 512
+    resolution: int | str = "auto"
     samples: int | None = None
     candidates: int = 2562
     distance_factor: float = 3.0
@@ -90,8 +95,10 @@ class BatchOptions:
     def __post_init__(self) -> None:
         if self.measure not in MEASURES:
             raise BatchError(f"unknown measure {self.measure!r}: use one of {', '.join(MEASURES)}")
-        for name, low in (("starts", 1), ("coarse", 1), ("max_steps", 1), ("resolution", 8)):
+        for name, low in (("starts", 1), ("coarse", 1), ("max_steps", 1)):
             check_int(name, getattr(self, name), low)
+        # canonical ("auto" in any case is "auto"), as the resume key compares it
+        object.__setattr__(self, "resolution", check_resolution("resolution", self.resolution, 8))
         check_int("candidates", self.candidates, 2)
         if self.select is not None:
             from ._select import MAX_N
@@ -265,8 +272,10 @@ def _compute(
             distance=float(res.distance),
             soft_value=float(res.value),
             exact_value=float(res.exact_value),
+            exact_error=float(res.exact_error),
             converged=int(sum(s == "successful" for s in res.statuses)),
             **{f"exact_{k}": float(res.exact[k]) for k in _EXACT_FLOATS if k in res.exact},
+            **{f"exact_{k}_error": float(res.exact[f"{k}_error"]) for k in _EXACT_ERRORS},
             exact_visible_faces=int(res.exact["visible_faces"]),
         )
         if options.select is not None:
@@ -308,5 +317,7 @@ def _select(mesh, model, options: BatchOptions, row: dict, seconds: dict) -> Non
     row.update(
         selected_eyes=sel.eyes.tolist(),
         selected_kl=float(sel.exact_kl),
+        selected_kl_error=float(sel.exact_kl_error),
         selected_view_kl=[float(v) for v in sel.exact_values],
+        selected_view_kl_error=[float(v) for v in sel.exact_errors],
     )

@@ -57,17 +57,23 @@ COLUMNS: dict[str, str] = {
     "direction": "floats",
     "distance": "float",  # bounding radii
     "soft_value": "float",
-    "exact_value": "float",
+    "exact_value": "float",  # converged unless a resolution was given
+    "exact_error": "float",  # its error estimate (0 for the heuristic, none for VMI)
     "exact_kl": "float",
     "exact_entropy": "float",
     "exact_entropy_background": "float",
     "exact_heuristic": "float",
     "exact_vmi": "float",  # only with measure "vmi"
+    "exact_kl_error": "float",  # error estimates of exact_kl, ...
+    "exact_entropy_error": "float",
+    "exact_entropy_background_error": "float",
     "exact_visible_faces": "int",
     "converged": "int",  # starts whose solver reported success
     "selected_eyes": "float_rows",  # (n, 3) with --select n
     "selected_kl": "float",  # exact mixture KL of the selected views
+    "selected_kl_error": "float",  # its error estimate
     "selected_view_kl": "floats",  # exact KL of each selected view alone
+    "selected_view_kl_error": "floats",  # their error estimates
     "image": "str",
     "seconds_load": "float",
     "seconds_build": "float",

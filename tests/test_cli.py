@@ -64,6 +64,143 @@ def test_measure_text_and_negative_eye(cube: Path, capsys: pytest.CaptureFixture
     out = capsys.readouterr().out
     for key in ("entropy", "entropy_background", "kl", "heuristic", "visible_faces"):
         assert key in out
+    assert "64x64 pixels" in out
+
+
+def _measure(argv: list[str], capsys) -> tuple[dict, dict[str, list[str]]]:
+    """The JSON record of ``vpq measure argv`` and its text lines, split into words by
+    their first word."""
+    assert main([*argv, "--json"]) == 0
+    rec = json.loads(capsys.readouterr().out)
+    assert main(argv) == 0
+    lines = capsys.readouterr().out.splitlines()
+    return rec, {line.split()[0]: line.split()[1:] for line in lines[1:]}
+
+
+ERRORS = ("kl_error", "entropy_error", "entropy_background_error")
+
+
+def test_measure_reports_converged_values_with_error_bars(cube: Path, capsys) -> None:
+    """The default, "auto": converged values, each with a positive finite error estimate
+    that covers the closed form of the far axis view (ln 6 and ln 2, see above), printed as
+    value ± error. Every face of a convex mesh seen is wholly visible, so the converged
+    value is the analytic one, and the estimates are small."""
+    rec, text = _measure(["measure", str(cube), "--eye", "0,0,1000"], capsys)
+    assert rec["resolution"] == "auto" and rec["converged"] is True
+    assert rec["image_resolution"] == 512  # the pixel counts' and the heuristic's image
+    for key in ERRORS:
+        assert isinstance(rec[key], float) and 0.0 < rec[key] < 1e-4, key
+    assert abs(rec["kl"] - math.log(6)) <= rec["kl_error"]
+    assert abs(rec["entropy"] - math.log(2)) <= rec["entropy_error"]
+    for key in ("kl", "entropy", "entropy_background"):
+        value, pm, error = text[key]
+        assert pm == "±" and float(value) == pytest.approx(rec[key], rel=1e-5)
+        assert float(error) == pytest.approx(rec[f"{key}_error"], rel=0.05)
+    assert len(text["heuristic"]) == 1  # the heuristic is its image's: no estimate
+
+
+def test_measure_at_a_given_resolution_estimates_its_error(cube: Path, capsys) -> None:
+    """An integer resolution is that item buffer; its error estimate is its distance from
+    the converged value plus that value's own, so it covers the closed form too."""
+    argv = ["measure", str(cube), "--eye", "0.4,0.3,1000", "--resolution", "256"]
+    rec, text = _measure(argv, capsys)
+    assert rec["resolution"] == rec["image_resolution"] == 256 and rec["converged"] is False
+    auto, _ = _measure(argv[:-2], capsys)
+    for key in ERRORS:
+        assert isinstance(rec[key], float) and math.isfinite(rec[key]) and rec[key] > 0, key
+        name = key.removesuffix("_error")
+        assert abs(rec[name] - auto[name]) <= rec[key]
+        assert rec[key] > auto[key]  # the item buffer's pixels cost it accuracy
+    assert abs(rec["kl"] - math.log(6)) <= rec["kl_error"]
+    assert text["kl"][1] == "±"
+
+
+@pytest.mark.parametrize("resolution", [[], ["--resolution", "32"]], ids=["auto", "32"])
+def test_measure_an_empty_view_has_zero_errors(tmp_path: Path, capsys, resolution) -> None:
+    """A view that sees nothing has the empty-view values (entropies 0, KL +inf: null in
+    JSON), which are exact: every error estimate is 0, at either resolution; the text
+    prints the infinite KL without one."""
+    path = tmp_path / "plane.obj"
+    square = [[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]]
+    plane = trimesh.Trimesh(square, [[0, 1, 2], [0, 2, 3]], process=False)
+    plane.export(path)
+    rec, text = _measure(["measure", str(path), "--eye", "3,0,0", *resolution], capsys)
+    assert rec["visible_faces"] == 0 and rec["kl"] is None and rec["entropy"] == 0.0
+    assert all(rec[key] == 0.0 for key in ERRORS), rec
+    assert text["kl"] == ["inf"] and text["entropy"] == ["0", "±", "0"]
+
+
+def test_resolution_words_agree() -> None:
+    """The CLI and `_errors` accept the word of `_exact` (they do not import it)."""
+    from vpq_jax import _errors, _exact
+    from vpq_jax._cli import resolution_arg
+
+    assert _errors.AUTO == _exact.AUTO == resolution_arg(" AUTO ") == "auto"
+    assert resolution_arg("256") == 256 and resolution_arg("-4") == -4  # ranges: the commands
+    assert _errors.check_resolution("r", "Auto", 8) == "auto"
+    assert _errors.check_resolution("r", np.int64(8), 8) == 8
+    for bad in ("fine", 4, 8.0, True, None):
+        with pytest.raises(_errors.VPQError, match=r"r must be 'auto' or an integer >= 8"):
+            _errors.check_resolution("r", bad, 8)
+
+
+@pytest.mark.parametrize(
+    ("value", "error", "text"),
+    [
+        (1.234567891, 0.000314159, "1.23457 ± 0.00031"),
+        (-0.0, -0.0, "0 ± 0"),  # no negative zero
+        (math.inf, 0.0, "inf"),  # an empty view's KL
+        (1.5, math.nan, "1.5"),  # VMI: no estimate
+        (0.75, None, "0.75"),  # the heuristic
+    ],
+)
+def test_value_with_error_text(value, error, text) -> None:
+    from vpq_jax._cli import with_error
+
+    assert with_error(value, error) == text
+
+
+_BAD_RESOLUTION = r"argument --resolution: must be 'auto' or a number of pixels, got 'foo'"
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["measure", "{cube}", "--eye", "0,0,5"],
+        ["sphere", "{cube}", "--out", "{out}"],
+        ["verify", "{cube}", "--out", "{out}"],
+        ["best-view", "{cube}", "--out", "{out}"],
+        ["select", "{cube}", "--out", "{out}"],
+        ["demo", "--out", "{out}"],
+        ["path", "{cube}", "--out", "{out}"],
+        ["smooth", "{cube}", "{cube}", "--out", "{out}"],
+        ["batch", "{cube}", "--out", "{out}.jsonl"],
+    ],
+    ids=lambda a: a[0],
+)
+def test_bad_resolution_is_one_line_error(cube: Path, tmp_path: Path, capsys, argv) -> None:
+    out = tmp_path / "out"
+    args = [a.format(cube=cube, out=out) for a in argv]
+    assert main([*args, "--resolution", "foo"]) == 2
+    _one_line_error(capsys, _BAD_RESOLUTION)
+    assert _files(tmp_path) == ["cube.stl"]
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["best-view", "{cube}", "--out", "{out}"],
+        ["select", "{cube}", "--out", "{out}"],
+        ["path", "{cube}", "--out", "{out}"],
+        ["batch", "{cube}", "--out", "{out}.jsonl"],
+    ],
+    ids=lambda a: a[0],
+)
+def test_too_small_resolution_is_one_line_error(cube: Path, tmp_path: Path, capsys, argv):
+    args = [a.format(cube=cube, out=tmp_path / "out") for a in argv]
+    assert main([*args, "--resolution", "4"]) == 2
+    _one_line_error(capsys, r"resolution must be 'auto' or an integer >= 8, got 4")
+    assert _files(tmp_path) == ["cube.stl"]
 
 
 def test_sphere_writes_four_files(cube: Path, tmp_path: Path, capsys) -> None:
@@ -82,6 +219,29 @@ def test_sphere_writes_four_files(cube: Path, tmp_path: Path, capsys) -> None:
     assert plt.imread(out / "sphere.png").ndim == 3
     stdout = capsys.readouterr().out
     assert "best" in stdout and str(out / "sphere.png") in stdout
+    # an item buffer's error estimates: its distance from the converged values, and more
+    errors = np.array(rec["measures"]["kl_error"])
+    assert np.all(np.isfinite(errors)) and np.all(errors > 0)
+
+
+def test_sphere_converged_by_default(cube: Path, tmp_path: Path, capsys) -> None:
+    """Without --resolution: converged values, each with its error estimate (a cube's
+    faces are wholly visible or hidden: the estimates are at the float floor), and the
+    pictures from the 512x512 image; the printed values carry their ± error."""
+    out = tmp_path / "out"
+    argv = ["sphere", str(cube), "--views", "12", "--kind", "icosphere", "--out", str(out)]
+    assert main([*argv, "--quiet"]) == 0
+    rec = json.loads((out / "sphere.json").read_text())
+    assert rec["resolution"] == "auto" and rec["image_resolution"] == 512
+    for key in ("kl", "entropy", "entropy_background"):
+        errors = np.array(rec["measures"][f"{key}_error"])
+        assert np.all(errors > 0) and np.all(errors < 1e-4), key
+    assert plt.imread(out / "best.png").shape[:2] == (512, 512)
+    best = next(x for x in capsys.readouterr().out.splitlines() if x.startswith("best"))
+    value, error = re.search(r"kl = (\S+) ± (\S+) at view", best).groups()
+    i = rec["best_index"]
+    assert float(value) == pytest.approx(rec["measures"]["kl"][i], rel=1e-5)
+    assert float(error) == pytest.approx(rec["measures"]["kl_error"][i], rel=0.05)
 
 
 DEMO_OUTPUTS = ("best.png", "sphere.png", "result.json", "views.png", "kl_curve.png",
@@ -126,6 +286,8 @@ def test_best_view_json(tmp_path: Path, capsys) -> None:
     record = json.loads(capsys.readouterr().out)  # the JSON document alone on stdout
     assert record["measure"] == "entropy" and record["maximise"] is True
     assert record["exact_value"] == pytest.approx(record["exact"]["entropy"])
+    assert record["exact_error"] == pytest.approx(record["exact"]["entropy_error"])
+    assert math.isfinite(record["exact_error"]) and record["exact_error"] > 0
     assert len(record["starts"]) == 4
     assert _files(out) == ["best.png", "result.json", "sphere.png"]
 
@@ -297,4 +459,4 @@ def test_entropy_of_one_face_is_not_negative_zero(tmp_path: Path, capsys) -> Non
     assert res["entropy"] == 0.0 and math.copysign(1.0, res["entropy"]) == 1.0
     assert main(argv) == 0
     line = next(x for x in capsys.readouterr().out.splitlines() if "entropy " in x)
-    assert line.split() == ["entropy", "0"]
+    assert line.split() == ["entropy", "0", "±", "0"]  # one face: H = 0 at any resolution

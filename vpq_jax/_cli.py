@@ -21,6 +21,7 @@ import warnings
 from collections.abc import Iterator, Sequence
 from typing import Any, NoReturn
 
+from vpq_jax._errors import AUTO, check_resolution
 from vpq_jax._json import dumps, no_negative_zero
 
 DEMO_PREFIX = "demo:"
@@ -206,7 +207,7 @@ def _build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("measure", help="measures of one view", description="Measures of one view.")
     p.add_argument("mesh", metavar="MESH", help="mesh file, or demo:mug / demo:blocks")
     p.add_argument("--eye", required=True, help="camera position x,y,z (e.g. --eye=-3,1,2)")
-    p.add_argument("--resolution", type=int, default=512, help="image side (default 512)")
+    add_resolution(p)
     p.add_argument("--fov", type=float, default=None, help="full fov in degrees (default: fit)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_measure)
@@ -217,7 +218,7 @@ def _build_parser() -> argparse.ArgumentParser:
         description="Exact measures at every sample of a viewpoint sphere.",
     )
     p.add_argument("mesh", metavar="MESH", help="mesh file, or demo:mug / demo:blocks")
-    _sphere_options(p, views=642, resolution=512, out="vpq-out")
+    _sphere_options(p, views=642, out="vpq-out")
     p.add_argument("--kind", choices=("fibonacci", "icosphere"), default="fibonacci")
     p.add_argument("--measure", choices=MEASURES, default="kl", help="default kl")
     p.add_argument("--distance-factor", type=float, default=3.0, help="eye distance / radius")
@@ -231,12 +232,7 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("mesh", metavar="MESH", help="mesh file, or demo:mug / demo:blocks")
     p.add_argument("--views", type=int, default=642, help="viewpoints compared (default 642)")
-    p.add_argument(
-        "--resolution",
-        type=int,
-        default=None,
-        help="exact pass image side (default 512, or 1024 above 50k faces)",
-    )
+    add_resolution(p)
     p.add_argument(
         "--samples",
         type=int,
@@ -260,11 +256,62 @@ def _build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _sphere_options(p: argparse.ArgumentParser, *, views: int, resolution: int, out: str):
+def _sphere_options(p: argparse.ArgumentParser, *, views: int, out: str):
     p.add_argument("--views", type=int, default=views, help=f"sample count (default {views})")
-    p.add_argument("--resolution", type=int, default=resolution, help=f"default {resolution}")
+    add_resolution(p)
     p.add_argument("--out", default=out, metavar="DIR", help=f"output directory (default {out})")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def resolution_arg(text: str) -> int | str:
+    """argparse type of ``--resolution``: ``"auto"`` or a whole number of pixels (its range
+    is checked by the command: `check_resolution`)."""
+    try:
+        return int(text)
+    except ValueError:
+        pass
+    if text.strip().lower() == AUTO:
+        return AUTO
+    raise argparse.ArgumentTypeError(f"must be 'auto' or a number of pixels, got {text!r}")
+
+
+def add_resolution(p: argparse.ArgumentParser) -> None:
+    """The ``--resolution`` option of every command that reports exact values."""
+    p.add_argument(
+        "--resolution",
+        type=resolution_arg,
+        default=AUTO,
+        metavar="auto|N",
+        help="exact values: auto (converged visible solid angles, the heuristic and "
+        "pictures from a 512x512 image; the default) or an item buffer of N x N pixels",
+    )
+
+
+def resolution_text(resolution: int | str, side: int) -> str:
+    """How the exact values were found, for a report line: ``"converged (512x512 image)"``
+    or ``"256x256 pixels"``."""
+    if resolution == AUTO:
+        return f"converged ({side}x{side} image)"
+    return f"{side}x{side} pixels"
+
+
+def image_side(resolution: int | str) -> int:
+    """The item buffer's side at ``resolution``: the image of ``"auto"``
+    (`vpq_jax._exact.IMAGE_RESOLUTION`) or the number itself. Pictures are renders of it,
+    so that drawing a view never computes converged values."""
+    from vpq_jax._exact import parse_resolution
+
+    return parse_resolution(resolution)[0]
+
+
+def with_error(value: float, error: float | None = None) -> str:
+    """``"1.23457 ± 0.00031"``: a value to 6 significant digits and its error estimate to
+    2 (no ``±`` without an estimate, NaN for VMI's, or for a value that is not finite: an
+    empty view's KL)."""
+    text = f"{value + 0.0:.6g}"
+    if error is None or not (abs(value) < float("inf") and abs(error) < float("inf")):
+        return text
+    return f"{text} ± {error + 0.0:.2g}"
 
 
 def _version() -> str:
@@ -306,18 +353,24 @@ def _cmd_measure(args: argparse.Namespace) -> int:
     import vpq_jax
 
     view = vpq_jax.exact_view(mesh, np.array(eye), resolution=args.resolution, fov=args.fov)
-    res = vpq_jax.view_measures(mesh, view)
+    res = vpq_jax.view_measures(mesh, view)  # with "<measure>_error" estimates
     if args.json:
-        extra = {"eye": eye, "fov": view.fov, "resolution": view.resolution}
+        extra = {
+            "eye": eye,
+            "fov": view.fov,
+            "resolution": args.resolution,
+            "image_resolution": view.resolution,  # pixel counts and the heuristic
+            "converged": view.converged,
+        }
         print(dumps({**res, **extra, "faces": mesh.num_faces, "mesh": mesh.name}))
         return 0
     print(
         f"{mesh.name}: {mesh.num_faces} faces, eye {eye}, fov {_fov_text(view.fov)} degrees, "
-        f"{view.resolution}x{view.resolution} pixels"
+        f"{resolution_text(args.resolution, view.resolution)}"
     )
     res = no_negative_zero(res)
     for key in ("entropy", "entropy_background", "kl", "heuristic"):
-        print(f"  {key:<20}{res[key]:.6g}")
+        print(f"  {key:<20}{with_error(res[key], res.get(f'{key}_error'))}")
     print(f"  {'visible_faces':<20}{res['visible_faces']}")
     return 0
 
@@ -369,9 +422,9 @@ def _sphere_job(mesh: Any, args: argparse.Namespace) -> int:
     from vpq_jax._render import save_image, shade
     from vpq_jax._sweep import best_index, worst_index
 
-    for opt in ("views", "resolution"):
-        if getattr(args, opt) < 1:
-            raise ValueError(f"--{opt} must be a positive integer, got {getattr(args, opt)}")
+    if args.views < 1:
+        raise ValueError(f"--views must be a positive integer, got {args.views}")
+    check_resolution("--resolution", args.resolution, 1)
     dirs = vpq_jax.sphere_points(args.views, args.kind)
     eyes = vpq_jax.viewpoints(mesh, dirs, args.distance_factor)
     bar = Progress(len(eyes), f"{mesh.name}: views", enabled=not args.quiet)
@@ -384,8 +437,8 @@ def _sphere_job(mesh: Any, args: argparse.Namespace) -> int:
     empty = sweep["visible_faces"] == 0  # empty-view values, ranked worst
     _check_some_view_sees(sweep["visible_faces"])
     best, worst = best_index(values, maximise, empty), worst_index(values, maximise, empty)
-    views = {
-        name: vpq_jax.exact_view(mesh, eyes[i], resolution=args.resolution)
+    views = {  # pictures: the item buffer (the image's under "auto")
+        name: vpq_jax.exact_view(mesh, eyes[i], resolution=image_side(args.resolution))
         for name, i in (("best", best), ("worst", worst))
     }
     renders = {name: shade(mesh, view) for name, view in views.items()}
@@ -398,6 +451,7 @@ def _sphere_job(mesh: Any, args: argparse.Namespace) -> int:
         "distance_factor": args.distance_factor,
         "distance": args.distance_factor * mesh.radius,
         "resolution": args.resolution,
+        "image_resolution": views["best"].resolution,  # the heuristic's and the pictures'
         "fov": views["best"].fov,  # fitted to the bounding sphere, the same for every view
         "kind": args.kind,
         "views": len(eyes),
@@ -425,9 +479,11 @@ def _sphere_job(mesh: Any, args: argparse.Namespace) -> int:
             save_image(os.path.join(tmp, f"{name}.png"), rgb)
         with open(os.path.join(tmp, "sphere.json"), "w") as fh:
             fh.write(_json_lines(record))
+    errors = sweep.get(f"{args.measure}_error")  # none for the heuristic
     for name, i in (("best", best), ("worst", worst)):
         d = ", ".join(f"{x:+.3f}" for x in dirs[i])
-        print(f"{name:<5} {label} = {values[i]:.6g} at view {i}, direction ({d})")
+        value = with_error(values[i], None if errors is None else errors[i])
+        print(f"{name:<5} {label} = {value} at view {i}, direction ({d})")
     for f in ("sphere.png", "best.png", "worst.png", "sphere.json"):
         print(f"wrote {os.path.join(args.out, f)}")
     return 0
@@ -438,7 +494,7 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     _check_out(args.out)
     for opt in ("views", "resolution", "samples"):
         value = getattr(args, opt)
-        if value is not None and value < 1:
+        if isinstance(value, int) and value < 1:  # (--resolution may be "auto")
             raise ValueError(f"--{opt} must be a positive integer, got {value}")
     mesh = load(args.mesh)
     import vpq_jax
@@ -475,9 +531,10 @@ def _cmd_verify(args: argparse.Namespace) -> int:
         print(dumps(record))
         return 0
     t = report.timings
+    exact = resolution_text(report.resolution, image_side(report.resolution))
     print(
         f"{report.mesh}: {report.faces} faces, {report.views} views ({report.kind}), exact "
-        f"{report.resolution}x{report.resolution}, soft model {report.samples} samples"
+        f"{exact}, soft model {report.samples} samples"
     )
     print(report.table())
     print(

@@ -20,6 +20,8 @@ from ._json import dumps
 
 
 def add_commands(sub) -> None:
+    from ._cli import add_resolution
+
     p = sub.add_parser(
         "batch",
         help="best views of many meshes into one results file (resumable; local or Dask)",
@@ -51,7 +53,7 @@ def add_commands(sub) -> None:
     s.add_argument("--starts", type=int, default=16, help="multi-start count (16)")
     s.add_argument("--coarse", type=int, default=642, help="coarse sweep views (642)")
     s.add_argument("--max-steps", type=int, default=100, help="solver steps per start (100)")
-    s.add_argument("--resolution", type=int, default=512, help="exact pass image side (512)")
+    add_resolution(s)
     s.add_argument("--samples", type=int, default=None, help="soft model sample views")
     s.add_argument("--candidates", type=int, default=2562, help="--select candidates (2562)")
     s.add_argument("--distance-factor", type=float, default=3.0, help="eye distance / radius")

@@ -51,6 +51,8 @@ def add_commands(sub, mesh_help: str) -> None:
 
 
 def _options(p, out: str) -> None:
+    from vpq_jax._cli import add_resolution
+
     p.add_argument("--measure", choices=("kl", "entropy"), default="kl", help="default kl")
     p.add_argument(
         "--distance-factor",
@@ -67,7 +69,7 @@ def _options(p, out: str) -> None:
     )
     p.add_argument("--video-size", type=int, default=256, help="animation frame side (256)")
     p.add_argument("--fps", type=float, default=20.0, help="animation frames per second")
-    p.add_argument("--resolution", type=int, default=512, help="exact pass image side (512)")
+    add_resolution(p)
     p.add_argument("--out", default=out, metavar="DIR", help=f"output directory (default {out})")
     p.add_argument("--json", action="store_true", help="print the JSON record to stdout")
     p.add_argument("--quiet", action="store_true", help="no progress output")
@@ -131,13 +133,11 @@ def _video(choice: str) -> str | None:
 
 def _check(args) -> None:
     from vpq_jax._cli import _check_out
+    from vpq_jax._errors import check_resolution
 
     _check_out(args.out)
-    for name, v, low in (
-        ("--max-steps", args.max_steps, 1),
-        ("--resolution", args.resolution, 8),
-        ("--video-size", args.video_size, 8),
-    ):
+    check_resolution("--resolution", args.resolution, 8)
+    for name, v, low in (("--max-steps", args.max_steps, 1), ("--video-size", args.video_size, 8)):
         if v < low:
             raise ValueError(f"{name} must be an integer >= {low}, got {v}")
     if not (np.isfinite(args.fps) and args.fps > 0):
@@ -263,15 +263,20 @@ def _pictures(mesh, model, res, tmp: str, video: str | None, args) -> None:
 
 
 def _report(res, smooth: bool) -> None:
+    from vpq_jax._cli import with_error
     from vpq_jax._path_terms import mean_squared_second_difference as msd
 
     m = res.measure
-    before, after = res.initial_exact[m].mean() + 0.0, res.exact[m].mean() + 0.0
+
+    def mean(exact) -> str:  # the mean's error is at most the mean of the frames' errors
+        error = exact.get(f"{m}_error")
+        return with_error(exact[m].mean(), None if error is None else error.mean())
+
     r0, r1 = msd(res.initial_eyes, res.closed), msd(res.eyes, res.closed)
     kind = "input" if smooth else "initial tour"
     print(
         f"{res.frames} frames ({res.status}, {res.iterations} steps): mean exact {m} "
-        f"{before:.4f} ({kind}) -> {after:.4f}; mean squared second difference "
+        f"{mean(res.initial_exact)} ({kind}) -> {mean(res.exact)}; mean squared second difference "
         f"{r0:.4g} -> {r1:.4g} ({change(r0, r1)}); surface seen "
         f"{100 * res.initial_exact['coverage'][-1]:.1f}% -> {100 * res.coverage[-1]:.1f}%"
     )

@@ -68,7 +68,9 @@ def _select_options(p) -> None:
 
 
 def _common(p, out: str) -> None:
-    p.add_argument("--resolution", type=int, default=512, help="exact pass image side (512)")
+    from vpq_jax._cli import add_resolution
+
+    add_resolution(p)
     p.add_argument("--out", default=out, metavar="DIR", help=f"output directory (default {out})")
     p.add_argument("--json", action="store_true", help="print the JSON record to stdout")
     p.add_argument("--quiet", action="store_true", help="no progress output")
@@ -99,11 +101,11 @@ def _check(args, best: bool, select: bool) -> None:
     """Validate the arguments before anything slow (mesh loading, the model build)."""
     from vpq_jax._best_view import distance_bounds
     from vpq_jax._cli import _check_out
+    from vpq_jax._errors import check_resolution
     from vpq_jax._select import MAX_N, check_selection
 
     _check_out(args.out)
-    if args.resolution < 8:
-        raise ValueError(f"--resolution must be an integer >= 8, got {args.resolution}")
+    check_resolution("--resolution", args.resolution, 8)
     distance_bounds(args.distance_factor)
     if best and args.starts < 1:
         raise ValueError(f"starts must be an integer >= 1, got {args.starts}")
@@ -126,7 +128,7 @@ def _model(mesh, args, quiet_label: str):
 def run_best_view(mesh, args, model, tmp: str) -> dict[str, Any]:
     """Best view of ``mesh``; writes best.png, sphere.png and result.json into ``tmp``."""
     import vpq_jax
-    from vpq_jax._cli import _json_lines
+    from vpq_jax._cli import _json_lines, with_error
     from vpq_jax._plot_views import plot_search
     from vpq_jax._render import save_image, shade
 
@@ -158,7 +160,7 @@ def run_best_view(mesh, args, model, tmp: str) -> dict[str, Any]:
     d = ", ".join(f"{x:+.3f}" for x in res.direction)
     ok = sum(s == "successful" for s in res.statuses)
     print(
-        f"best view ({res.measure}): exact {res.exact_value + 0.0:.6g}, "
+        f"best view ({res.measure}): exact {with_error(res.exact_value, res.exact_error)}, "
         f"soft {res.value + 0.0:.6g}, "
         f"direction ({d}); {ok}/{len(res.statuses)} starts converged, {res.seconds:.1f} s"
     )
@@ -168,7 +170,7 @@ def run_best_view(mesh, args, model, tmp: str) -> dict[str, Any]:
 def run_select(mesh, args, model, tmp: str) -> dict[str, Any]:
     """View selection; writes views.png, kl_curve.png and selection.json into ``tmp``."""
     import vpq_jax
-    from vpq_jax._cli import _json_lines
+    from vpq_jax._cli import _json_lines, image_side, with_error
     from vpq_jax._plot_views import plot_kl_curve, plot_views
     from vpq_jax._progress import Progress
     from vpq_jax._render import shade
@@ -199,10 +201,12 @@ def run_select(mesh, args, model, tmp: str) -> dict[str, Any]:
     finally:
         bar(total + 1, total + 1)
         bar.close()
-    images = [
-        shade(mesh, vpq_jax.exact_view(mesh, e, resolution=args.resolution)) for e in sel.eyes
+    side = image_side(args.resolution)  # pictures: the item buffer (the image's under "auto")
+    images = [shade(mesh, vpq_jax.exact_view(mesh, e, resolution=side)) for e in sel.eyes]
+    captions = [
+        f"KL of this view {v:.3f} ± {e:.1g}"
+        for v, e in zip(sel.exact_values, sel.exact_errors, strict=True)
     ]
-    captions = [f"KL of this view {v:.3f}" for v in sel.exact_values]
     joint = sel.joint is not None and sel.joint["kept"]
     plot_views(
         images,
@@ -212,7 +216,8 @@ def run_select(mesh, args, model, tmp: str) -> dict[str, Any]:
         + (" (then optimised jointly)" if joint else "")
         + f", exact mixture KL {sel.exact_kl:.3f}",
     )
-    curves = {"soft (search)": sel.kl_curve, "exact (item buffer)": sel.exact_kl_curve}
+    exact = "converged" if args.resolution == "auto" else f"{side}x{side} item buffer"
+    curves = {"soft (search)": sel.kl_curve, f"exact ({exact})": sel.exact_kl_curve}
     points = {"joint optimisation (exact)": (len(sel.eyes), sel.exact_kl)} if joint else {}
     plot_kl_curve(
         curves,
@@ -225,7 +230,9 @@ def run_select(mesh, args, model, tmp: str) -> dict[str, Any]:
         fh.write(_json_lines(record))
     if args.json:  # stdout is the JSON document alone
         return record
-    curve = ", ".join(f"{x:.4f}" for x in sel.exact_kl_curve)
+    curve = ", ".join(
+        with_error(x, e) for x, e in zip(sel.exact_kl_curve, sel.exact_kl_curve_errors, strict=True)
+    )
     print(f"selected {len(sel.eyes)} views (stop: {sel.stop}); exact mixture KL {curve}")
     if sel.joint is not None:
         j = sel.joint

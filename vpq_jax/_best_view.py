@@ -35,7 +35,7 @@ from jaxtyping import Float, Int
 
 from . import _kernel_jax, _minimise, _vmi
 from ._errors import EmptyViewError, VPQError, check_int, check_resolution
-from ._exact import ExactView, exact_view
+from ._exact import ExactView, exact_view, renderer
 from ._measures import kl
 from ._mesh import Mesh, load_mesh
 from ._soft import DEFAULT_POINTS, SoftModel, finish, pixel_scale
@@ -472,7 +472,8 @@ def best_view(
     search_args = (smodel.center, smodel.radius, jnp.zeros((int(starts), p), dtype), bounds)
     resolution_arg = jnp.asarray(float(smodel.resolution), dtype)
     search_args += (coef, token, resolution_arg, solver, names, int(max_steps))
-    calls = [lambda: compile_scores(mesh)]
+    # and the exact pass's scene and geometry (crossing curves, coinciding faces)
+    calls = [lambda: compile_scores(mesh), lambda: renderer(mesh).geometry()]
     if host:
         calls.insert(0, lambda: _search_host.lower(*search_args).compile())
     with _Background(calls) as compiling:  # the search's program first, then the scores'

@@ -60,6 +60,7 @@ _NEAR = 1e-9  # depth (radii) below which a point counts as behind the eye
 _EDGE_INSET = 1e-3  # crossing rays run this fraction of the way in from an edge
 _CROSS_ROUNDS = 8  # faces a crossing ray may look past
 _PLANE_DIGITS = 6  # a face's plane, in radii, to this many decimals
+_SMALL_PLANE = 64  # faces of a plane tested pair by pair (larger planes: by boxes first)
 
 
 class Geometry:
@@ -167,16 +168,40 @@ def find_ties(geo: Geometry) -> Bool[np.ndarray, " faces"]:
     if not len(multi):
         return tied
     order = multi[np.argsort(plane[multi], kind="stable")]
-    groups = np.split(order, np.flatnonzero(np.diff(plane[order])) + 1)
-    for g in groups:
-        faces = live[g]
-        axis = big[faces[0]]
-        flat = np.delete(geo.tri[faces], axis, axis=2)  # (m, 3, 2) in the plane
-        for a, b in _box_pairs(flat):
-            hit = _overlap_2d(flat[a], flat[b])
-            tied[faces[a[hit]]] = True
-            tied[faces[b[hit]]] = True
+    starts = np.flatnonzero(np.r_[True, np.diff(plane[order]) != 0])
+    sizes = np.diff(np.r_[starts, len(order)])
+    small = sizes <= _SMALL_PLANE
+    a, b = _pairs_within(starts[small], sizes[small])  # all pairs of the small planes at once
+    for s0, m in zip(starts[~small].tolist(), sizes[~small].tolist(), strict=True):
+        sub = np.arange(s0, s0 + m)  # a large plane (a CAD part's flat side): by boxes
+        for i, j in _box_pairs(_flat(geo, live[order[sub]], big[live[order[s0]]])):
+            a, b = np.r_[a, sub[i]], np.r_[b, sub[j]]
+    fa, fb = live[order[a]], live[order[b]]
+    axis = big[fa]
+    hit = _overlap_2d(_flat(geo, fa, axis), _flat(geo, fb, axis))
+    tied[fa[hit]] = True
+    tied[fb[hit]] = True
     return tied
+
+
+def _pairs_within(starts: np.ndarray, sizes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Every pair (a < b) of positions within each run [start, start + size)."""
+    per = sizes * (sizes - 1) // 2
+    g = np.repeat(np.arange(len(sizes)), per)
+    k = np.arange(per.sum()) - np.repeat(np.cumsum(per) - per, per)  # pair index in its run
+    m = sizes[g]
+    # the k-th pair (i, j), i < j, of m items, rows of the upper triangle in order
+    i = (m - 2 - np.floor(np.sqrt(-8.0 * k + 4.0 * m * (m - 1) - 7) / 2.0 - 0.5)).astype(np.int64)
+    j = k + i + 1 - m * (m - 1) // 2 + (m - i) * ((m - i) - 1) // 2
+    return starts[g] + i, starts[g] + j
+
+
+def _flat(geo: Geometry, faces: np.ndarray, axis) -> Float[np.ndarray, "n 3 2"]:
+    """Triangles projected onto their plane's dominant coordinate plane (``axis`` dropped,
+    one per face or one for all)."""
+    tri = geo.tri[faces]
+    keep = np.array([[1, 2], [0, 2], [0, 1]])[np.broadcast_to(axis, len(faces))]
+    return np.take_along_axis(tri, keep[:, None, :], axis=2)
 
 
 def _box_pairs(flat: Float[np.ndarray, "m 3 2"], chunk: int = 512):

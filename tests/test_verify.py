@@ -5,7 +5,9 @@ Tolerances come from measured runs (views 32, resolution 128, samples 162, point
 float32 model): the convex ellipsoid gave rho 0.997 (entropy) / 0.999 (KL) and median
 relative errors 5.0e-4 / 2.1e-3; the box-on-plate scene rho 0.998 / 0.979 and 6.0e-3 /
 1.1e-2. Each threshold has a few times headroom, and each is shown to fail for a model with
-broken visibility (no back-face culling; no occlusion), so the checks can fail.
+broken visibility (no back-face culling; no occlusion), so the checks can fail. These runs
+pin the exact pass at 128² (its convergence is not what they test); the default, converged
+exact values are tested against closed forms on the convex ellipsoid.
 """
 
 from __future__ import annotations
@@ -23,9 +25,9 @@ import trimesh
 
 import vpq_jax as vq
 from vpq_jax._cli import main
-from vpq_jax._plot import plot_verify
-from vpq_jax._sweep import MAXIMISE
-from vpq_jax._verify import VERIFY_MEASURES, agreement, default_resolution
+from vpq_jax._plot import plot_error_band, plot_verify
+from vpq_jax._sweep import ERROR_MEASURES, MAXIMISE
+from vpq_jax._verify import VERIFY_MEASURES, agreement
 
 matplotlib.use("Agg")
 
@@ -59,7 +61,7 @@ def ellipsoid_run(ellipsoid):
 @pytest.fixture(scope="module")
 def scene_run(scene):
     model = vq.SoftModel.build(scene, resolution=OPTIONS["resolution"], **MODEL)
-    return model, vq.verify(scene, model=model, **OPTIONS)
+    return model, vq.verify(scene, model=model, errors=False, **OPTIONS)
 
 
 def _broken_stats(model, mesh, report, **changes) -> dict[str, dict[str, float]]:
@@ -111,17 +113,30 @@ def test_report_contents(ellipsoid, ellipsoid_run):
     _, report = ellipsoid_run
     assert (report.mesh, report.faces, report.views) == ("ellipsoid", ellipsoid.num_faces, 32)
     assert (report.resolution, report.samples, report.kind) == (128, 162, "fibonacci")
+    assert report.image_resolution == 128 and report.exact_label == "128² item buffer"
     assert report.directions.shape == (32, 3)
     assert set(report.stats) == set(VERIFY_MEASURES)
     for k in VERIFY_MEASURES:
         assert report.soft[k].shape == report.exact[k].shape == (32,)
     assert report.exact["visible_faces"].shape == (32,)
+    # a pinned 128^2 item buffer's error estimate is its distance from the converged value
+    # (plus that one's own): at 128^2 a few 1e-4 to 1e-3 of KL (measured median 2.2e-3)
+    for k in ERROR_MEASURES:
+        err = report.exact[f"{k}_error"]
+        assert np.all(np.isfinite(err)) and np.median(err / np.abs(report.exact[k])) > 1e-4
+        assert report.stats[k]["exact_rel_error"] == pytest.approx(
+            np.median(err / np.abs(report.exact[k]))
+        )
+    assert "exact_rel_error" not in report.stats["heuristic"]  # defined on pixels
     t = report.timings
     assert all(t[k] > 0 for k in ("soft_first_call_s", "soft_sweep_s", "exact_sweep_s"))
     assert t["speedup_per_view"] == pytest.approx(t["exact_sweep_s"] / t["soft_sweep_s"])
     table = report.table().splitlines()
     assert len(table) == 2 + len(VERIFY_MEASURES)
     assert [row.split("|")[1].strip() for row in table[2:]] == list(VERIFY_MEASURES)
+    assert [row.split("|")[-2].strip() == "—" for row in table[2:]] == [
+        k not in ERROR_MEASURES for k in VERIFY_MEASURES
+    ]
 
 
 def test_json_round_trips(ellipsoid_run, tmp_path: Path):
@@ -175,8 +190,88 @@ def test_agreement_partial_regret_and_edge_cases():
         agreement(np.ones(3), np.ones(4), maximise=True)
 
 
-def test_default_resolution():
-    assert default_resolution(50_000) == 512 and default_resolution(50_001) == 1024
+def _front_solid_angles(mesh, eye: np.ndarray) -> np.ndarray:
+    """Closed form for a convex mesh seen whole: every face that faces ``eye`` is wholly
+    visible, so its visible solid angle is its triangle's (Van Oosterom & Strackee 1983,
+    written out here in float64 numpy), and every other face's is 0."""
+    r = mesh.triangles - eye  # (F, 3, 3)
+    a, b, c = r[:, 0], r[:, 1], r[:, 2]
+    na, nb, nc = (np.linalg.norm(x, axis=1) for x in (a, b, c))
+    triple = np.einsum("ij,ij->i", a, np.cross(b, c))
+    den = (
+        na * nb * nc
+        + np.einsum("ij,ij->i", a, b) * nc
+        + np.einsum("ij,ij->i", a, c) * nb
+        + np.einsum("ij,ij->i", b, c) * na
+    )
+    omega = 2.0 * np.arctan2(np.abs(triple), den)
+    facing = np.einsum("ij,ij->i", mesh.face_normals, mesh.triangles.mean(axis=1) - eye) < 0
+    return np.where(facing, omega, 0.0)
+
+
+def _kl_entropy(a: np.ndarray, areas: np.ndarray) -> tuple[float, float]:
+    p = a / a.sum()
+    q = areas / areas.sum()
+    s = p > 0
+    return float((p[s] * np.log(p[s] / q[s])).sum()), float(-(p[s] * np.log(p[s])).sum())
+
+
+def test_default_exact_values_are_converged(ellipsoid, ellipsoid_run, tmp_path: Path):
+    """verify's default is the converged exact pass: its KL and entropy are those of the
+    closed form (the ellipsoid is convex and in the image whole) within their own error
+    estimates, which the pinned 128^2 item buffer is not (measured: KL 2e-3 off)."""
+    model, pinned = ellipsoid_run
+    report = vq.verify(ellipsoid, model=model, views=8)
+    assert (report.resolution, report.image_resolution) == ("auto", 512)
+    eyes = vq.viewpoints(ellipsoid, report.directions)
+    closed = np.array(
+        [_kl_entropy(_front_solid_angles(ellipsoid, e), ellipsoid.face_areas) for e in eyes]
+    )
+    for col, k in enumerate(("kl", "entropy")):
+        exact, err = report.exact[k], report.exact[f"{k}_error"]
+        assert np.all(np.abs(exact - closed[:, col]) <= err), (k, exact - closed[:, col], err)
+        assert np.all(err < 1e-4 * np.abs(exact))  # and the error bars are tight
+    # the same views at 128^2 are further off
+    coarse = vq.exact_sweep(ellipsoid, eyes, resolution=128, errors=False)
+    assert np.median(np.abs(coarse["kl"] / closed[:, 0] - 1)) > 3e-4
+    # the report keeps "auto" through its JSON, and its table shows the exact errors
+    again = vq.VerifyReport.from_json(json.loads(json.dumps(report.to_json())))
+    assert (again.resolution, again.image_resolution) == ("auto", 512)
+    assert again.exact_label == "converged (heuristic: 512² image)"
+    np.testing.assert_array_equal(again.exact["kl_error"], report.exact["kl_error"])
+    plot_verify(again, tmp_path / "auto.png")
+    assert matplotlib.pyplot.imread(tmp_path / "auto.png").ndim == 3
+
+
+def test_error_band_is_the_exact_errors():
+    """The band of `plot_error_band` rises to error / |exact| at each view, in the order of
+    the exact values, and the dots are |soft - exact| / |exact| (closed-form inputs)."""
+    import matplotlib.pyplot as plt
+
+    exact = np.array([2.0, 1.0, 4.0])
+    soft = np.array([2.2, 1.05, 4.0])  # the last view exact: left out of the log plot
+    error = np.array([0.02, 0.001, 0.4])
+    fig, ax = plt.subplots()
+    plot_error_band(ax, exact, soft, error, measure="kl")
+    (band,) = ax.collections[1:]  # the dots first, then the band
+    top = band.get_paths()[0].vertices[:, 1].max()
+    assert top == pytest.approx(0.1)  # 0.4 / 4
+    dots = ax.collections[0].get_offsets()
+    np.testing.assert_allclose(dots, [[0, 0.05], [1, 0.1]])  # order of exact: 1, 2 (4: 0)
+    plt.close(fig)
+    fig, ax = plt.subplots()
+    plot_error_band(ax, exact, soft, None, measure="heuristic")
+    assert len(ax.collections) == 1 and "no exact error estimate" in ax.get_title()
+    plt.close(fig)
+
+
+def test_agreement_reports_the_exact_errors():
+    exact = np.array([1.0, 2.0, 4.0, np.nan])
+    st = agreement(exact, exact, maximise=True, exact_error=np.array([0.1, 0.1, 0.1, 9.0]))
+    assert st["exact_rel_error"] == pytest.approx(0.05)  # median of 0.1, 0.05, 0.025
+    assert "exact_rel_error" not in agreement(exact, exact, maximise=True)
+    with pytest.raises(ValueError, match="exact_error must have the shape"):
+        agreement(exact, exact, maximise=True, exact_error=np.ones(3))
 
 
 def test_verify_validates_arguments(ellipsoid, ellipsoid_run, scene):
@@ -185,8 +280,10 @@ def test_verify_validates_arguments(ellipsoid, ellipsoid_run, scene):
         vq.verify(ellipsoid, model=model, samples=42)
     with pytest.raises(ValueError, match="model has 320 faces but the mesh has 24"):
         vq.verify(scene, model=model)
-    with pytest.raises(ValueError, match="resolution must be a positive integer"):
+    with pytest.raises(ValueError, match="resolution must be 'auto' or a positive integer"):
         vq.verify(ellipsoid, model=model, resolution=0)
+    with pytest.raises(vq.CameraError, match="resolution must be 'auto' or a number of pixels"):
+        vq.verify(ellipsoid, model=model, resolution="fine")
     with pytest.raises(ValueError, match="n must be a positive integer"):
         vq.verify(ellipsoid, model=model, views=0)
 
@@ -209,6 +306,7 @@ def test_cli_writes_picture_and_json(tmp_path: Path, capsys):
     record = json.loads((out / "verify.json").read_text())
     assert record == printed
     assert (record["mesh"], record["views"], record["resolution"]) == ("demo:mug", 12, 48)
+    assert len(record["exact"]["kl_error"]) == 12  # the exact values' error estimates
     assert record["samples"] == 42 and set(record["stats"]) == set(VERIFY_MEASURES)
     assert len(record["soft"]["kl"]) == len(record["exact"]["kl"]) == 12
     image = matplotlib.pyplot.imread(out / "verify.png")

@@ -138,8 +138,10 @@ UNITS = {
 def plot_verify(report, path: str | os.PathLike[str], *, measure: str = "kl") -> None:
     """Save the soft-versus-exact picture of a `VerifyReport`: three rows of the two
     hemispheres of `plot_sphere`, the exact pass and the soft model on one colour scale,
-    then their difference (soft - exact) on a diverging scale centred at 0. The exact best
-    view is starred and the soft model's best view circled on every row."""
+    then their difference (soft - exact) on a diverging scale centred at 0 (the exact best
+    view starred and the soft model's best view circled on every row); and below them the
+    difference per view, views in order of their exact value, with the exact values' own
+    error estimate as a band around 0 (`plot_error_band`)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -153,10 +155,12 @@ def plot_verify(report, path: str | os.PathLike[str], *, measure: str = "kl") ->
     maximise = MAXIMISE[measure]
     soft = np.asarray(report.soft[measure], dtype=np.float64)
     exact = np.asarray(report.exact[measure], dtype=np.float64)
+    error = report.exact.get(f"{measure}_error")
     dirs = np.asarray(report.directions, dtype=np.float64)
     keep = np.isfinite(soft) & np.isfinite(exact) & np.all(np.isfinite(dirs), axis=1)
     d, exact = _prepare(dirs[keep], exact[keep])  # keeps every row: directions are unit
     soft = soft[keep]
+    error = None if error is None else np.asarray(error, dtype=np.float64)[keep]
     err = soft - exact
     pick = np.argmax if maximise else np.argmin
     best_exact, best_soft = int(pick(exact)), int(pick(soft))
@@ -176,9 +180,11 @@ def plot_verify(report, path: str | os.PathLike[str], *, measure: str = "kl") ->
     span = span if span > 0 else 1e-12
     diverging = plt.get_cmap("RdBu_r").with_extremes(bad=(0, 0, 0, 0))
 
-    fig, axes = plt.subplots(3, 2, figsize=(9.0, 13.0), dpi=110, layout="constrained")
+    fig = plt.figure(figsize=(9.0, 16.0), dpi=110, layout="constrained")
+    grid = fig.add_gridspec(4, 2, height_ratios=(1.0, 1.0, 1.0, 0.75))
+    axes = np.array([[fig.add_subplot(grid[r, c]) for c in range(2)] for r in range(3)])
     rows = (
-        (f"exact ({report.resolution}² item buffer)", exact, cmap, vmin, vmax),
+        (f"exact ({_exact_kind(report, measure)})", exact, cmap, vmin, vmax),
         (f"soft model ({report.samples} sample views)", soft, cmap, vmin, vmax),
         (f"error: soft − exact (mean {err.mean():+.3g})", err, diverging, -span, span),
     )
@@ -195,6 +201,7 @@ def plot_verify(report, path: str | os.PathLike[str], *, measure: str = "kl") ->
         bar.ax.invert_yaxis()  # better at the top, as in plot_sphere
     ebar = fig.colorbar(images[2], ax=axes[2, :].ravel().tolist(), shrink=0.8)
     ebar.set_label(f"soft − exact {measure} ({unit}; red: soft too high)")
+    plot_error_band(fig.add_subplot(grid[3, :]), exact, soft, error, measure=measure)
 
     st = report.stats.get(measure, {})
     handles = [
@@ -223,6 +230,56 @@ def plot_verify(report, path: str | os.PathLike[str], *, measure: str = "kl") ->
     )
     fig.savefig(os.fspath(path), bbox_inches="tight")
     plt.close(fig)
+
+
+def _exact_kind(report, measure: str) -> str:
+    """The exact values of ``measure`` in a `VerifyReport`: converged, or from an item
+    buffer (always so for the heuristic, which is defined on pixels)."""
+    if report.resolution == "auto" and measure != "heuristic":
+        return "converged"
+    return f"{report.image_resolution}² item buffer"
+
+
+def plot_error_band(ax, exact, soft, error, *, measure: str) -> None:
+    """On ``ax``, per view (in order of the exact value), on a log scale: the soft model's
+    relative error |soft - exact| / |exact| (dots) and, as a band up from the bottom, the
+    exact value's own relative error estimate ``error`` / |exact| (a note instead where
+    there is none: the heuristic is defined on the image's pixels). Where the dots stand
+    clear of the band, the difference is the soft model's and not the reference's."""
+    order = np.argsort(exact, kind="stable")
+    x = np.arange(len(order))
+    den = np.maximum(np.abs(exact[order]), np.finfo(np.float64).tiny)
+    rel = np.abs(soft - exact)[order] / den
+    shown = rel > 0
+    ax.scatter(
+        x[shown], rel[shown], s=5, c="C0", zorder=3, label="soft model: |soft − exact| / |exact|"
+    )
+    floor = rel[shown].min() if shown.any() else 1e-6
+    if error is not None:
+        band = np.asarray(error, np.float64)[order] / den
+        ok = np.isfinite(band) & (band > 0)
+        if ok.any():
+            floor = min(floor, band[ok].min())
+            ax.fill_between(
+                x,
+                floor / 3,
+                np.where(ok, band, np.nan),
+                color="C1",
+                alpha=0.5,
+                lw=0,
+                label="exact value's own error estimate / |exact|",
+            )
+    ax.set_yscale("log")
+    ax.set_ylim(bottom=floor / 3)
+    ax.set_xlim(-0.5, len(order) - 0.5)
+    ax.set_xlabel(f"views in order of their exact {measure}")
+    ax.set_ylabel("relative error")
+    ax.grid(alpha=0.3)
+    if error is None:
+        ax.set_title(f"{measure}: no exact error estimate (it is defined on pixels)", fontsize=10)
+    else:
+        ax.set_title(f"{measure}: the soft model's error and the exact pass's own", fontsize=10)
+    ax.legend(loc="upper left", fontsize=8)
 
 
 def _prepare(directions, values) -> tuple[np.ndarray, np.ndarray]:

@@ -1,18 +1,21 @@
-"""Accuracy of the soft model against the exact item-buffer pass (issue 7's acceptance).
+"""Accuracy of the soft model against the exact pass (issues 7 and 15).
 
-For each mesh: 642 Fibonacci views on the default viewpoint sphere, the exact pass at 512^2
-(1024^2 above 50k faces, `vpq_jax._verify.default_resolution`), a `SoftModel` with default
-options; per measure the Spearman rho across views, the median and p95 relative error and
-the exact regret of the soft model's best sample view in % of the range
-(`vpq_jax._verify.agreement`). Then, on three meshes (two non-convex), the gradient of the
-soft KL and entropy against float64 central differences of the same soft function at 50
-random eyes.
+For each mesh: 642 Fibonacci views on the default viewpoint sphere, the exact pass with its
+converged default (``--resolution auto``: README "The exact pass"; an integer pins that
+item buffer, as the figures before issue 15 did), a `SoftModel` with default options; per
+measure the Spearman rho across views, the median and p95 relative error, the exact regret
+of the soft model's best sample view in % of the range (`vpq_jax._verify.agreement`) and
+the exact values' own error estimate (median, relative; the heuristic has none: it is
+defined on a 512^2 image's pixels). Then, on three meshes (two non-convex), the gradient of
+the soft KL and entropy against float64 central differences of the same soft function at
+50 random eyes.
 
-The exact sweeps are slow (minutes for 100k faces at 1024^2): ``--cache DIR`` keeps them
-as .npz files keyed by mesh, resolution and views, reused while the vpq_jax version and
-the mesh file are unchanged.
+The exact sweeps are slow (minutes per mesh): ``--cache DIR`` keeps them as .npz files
+keyed by mesh, resolution and views, reused while the vpq_jax version and the mesh file
+are unchanged. ``--quick`` checks the script: 64 views of two small meshes, no gradients.
 
-Run: ``python bench/soft_accuracy.py [--meshes DIR] [--cache DIR] [--views 642]``.
+Run (the README's figures): ``python bench/soft_accuracy.py --cache DIR``; options
+``[--meshes DIR] [--views 642] [--resolution auto|N] [--only NAME ...] [--quick]``.
 """
 
 from __future__ import annotations
@@ -43,7 +46,10 @@ MESHES = (
 GRADIENT_MESHES = ("chair_model24765.obj", "testscene_flat.ply", "quadknot.obj")
 
 
-def exact_sweep_cached(mesh, path: Path, views: int, resolution: int, cache: Path | None):
+QUICK_MESHES = ("chair_model24765.obj", "mug.obj")
+
+
+def exact_sweep_cached(mesh, path: Path, views: int, resolution, cache: Path | None):
     import vpq_jax as vq
 
     eyes = vq.viewpoints(mesh, vq.sphere_points(views))
@@ -55,45 +61,47 @@ def exact_sweep_cached(mesh, path: Path, views: int, resolution: int, cache: Pat
         if fn.exists():
             return dict(np.load(fn)), float("nan")
     t0 = time.perf_counter()
-    ex = vq.exact_sweep(mesh, eyes, resolution=resolution)
+    ex = vq.exact_sweep(mesh, eyes, resolution=resolution, errors=resolution == "auto")
     dt = time.perf_counter() - t0
     if fn is not None:
         np.savez(fn, **ex)
     return ex, dt
 
 
-def accuracy(meshes_dir: Path, views: int, cache: Path | None) -> None:
+def accuracy(meshes_dir: Path, views: int, cache: Path | None, resolution, names=MESHES) -> None:
     import jax
 
     import vpq_jax as vq
-    from vpq_jax._verify import agreement, default_resolution
+    from vpq_jax._verify import agreement
 
     rows = []
-    for name in MESHES:
+    for name in names:
         path = meshes_dir / name
         if not path.exists():
             print(f"skipped {name}: not found", file=sys.stderr)
             continue
         mesh = vq.load_mesh(path)
-        res = default_resolution(mesh.num_faces)
-        ex, t_exact = exact_sweep_cached(mesh, path, views, res, cache)
+        ex, t_exact = exact_sweep_cached(mesh, path, views, resolution, cache)
         t0 = time.perf_counter()
         model = vq.SoftModel.build(mesh)
         t_build = time.perf_counter() - t0
         eyes = vq.viewpoints(mesh, vq.sphere_points(views))
         soft = jax.tree.map(np.asarray, model.sweep(eyes))
         for k in ("entropy", "kl", "heuristic"):
-            a = agreement(soft[k], ex[k], maximise=vq.MAXIMISE[k])
+            err = ex.get(f"{k}_error")
+            a = agreement(soft[k], ex[k], maximise=vq.MAXIMISE[k], exact_error=err)
+            own = a.get("exact_rel_error", float("nan"))
             rows.append(
                 [
                     name,
                     mesh.num_faces,
-                    res,
+                    resolution,
                     k,
                     f"{a['rho']:.4f}",
                     f"{a['median_rel'] * 100:.2f}",
                     f"{a['p95_rel'] * 100:.2f}",
                     f"{a['regret_pct']:.2f}",
+                    f"{own * 100:.3f}" if np.isfinite(own) else "—",
                     f"{t_build:.1f}",
                 ]
             )
@@ -110,6 +118,7 @@ def accuracy(meshes_dir: Path, views: int, cache: Path | None) -> None:
                 "median rel %",
                 "p95 rel %",
                 "regret % range",
+                "exact's own error, median rel %",
                 "build s",
             ],
             rows,
@@ -172,12 +181,18 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--meshes", type=Path, default=SHARED_MESHES)
     ap.add_argument("--cache", type=Path, default=None, help="directory for exact sweeps")
-    ap.add_argument("--views", type=int, default=642)
+    ap.add_argument("--views", type=int, default=None, help="default 642 (--quick: 64)")
+    ap.add_argument("--resolution", default="auto", help="exact pass: auto (converged) or pixels")
+    ap.add_argument("--only", action="append", metavar="NAME", help="this mesh file only")
+    ap.add_argument("--quick", action="store_true", help="64 views of two meshes, no gradients")
     ap.add_argument("--no-gradients", action="store_true")
     args = ap.parse_args(argv)
+    resolution = args.resolution if args.resolution == "auto" else int(args.resolution)
+    names = args.only or (QUICK_MESHES if args.quick else MESHES)
+    views = args.views or (64 if args.quick else 642)
     warnings.simplefilter("ignore")  # degenerate-face notices of the real meshes
-    accuracy(args.meshes, args.views, args.cache)
-    if not args.no_gradients:
+    accuracy(args.meshes, views, args.cache, resolution, names)
+    if not (args.no_gradients or args.quick):
         gradients(args.meshes)
     return 0
 

@@ -1,5 +1,5 @@
-"""Helpers shared by the notebooks: finding meshes, viewpoint-sphere pictures, shaded
-renders from an item buffer, and saving the README's figures.
+"""Helpers shared by the notebooks: finding meshes, viewpoint-sphere pictures, error bands,
+shaded renders from an item buffer, and saving the README's figures.
 
 Plotting only: every number the notebooks show comes from the public API
 (``import vpq_jax as vq``). The sphere pictures follow Sbert et al. 2005 (Fig. 2): the
@@ -177,6 +177,21 @@ def sphere_label(ax, direction, text: str, **style) -> None:
         bbox=box,
         **style,
     )
+
+
+# --- error bands -------------------------------------------------------------------------
+
+
+def error_band(ax, x, values, measure: str, **style):
+    """Shade ``values[measure]`` ± ``values[measure + "_error"]`` over ``x`` on ``ax``, for a
+    dict of per-view exact values that carries error estimates (`vq.exact_sweep`'s,
+    `CameraPath.exact`); nothing where it has none (the heuristic). Returns the band or
+    None."""
+    err = values.get(f"{measure}_error")
+    if err is None:
+        return None
+    v, e = np.asarray(values[measure], np.float64), np.asarray(err, np.float64)
+    return ax.fill_between(x, v - e, v + e, **{"alpha": 0.3, "lw": 0, **style})
 
 
 # --- renders -----------------------------------------------------------------------------

@@ -111,13 +111,15 @@ def plot_path(
 
 
 def plot_quality(path, out, title: str) -> None:
-    """The measure per frame (exact, and the initial path's when known) and the cumulative
-    fraction of the surface seen, against the frame index."""
+    """The measure per frame (exact, and the initial path's when known, each with the band
+    of its error estimates where it carries them) and the cumulative fraction of the
+    surface seen, against the frame index."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7.5, 4.0), dpi=110)
     t = np.arange(path.frames)
     if path.exact is not None:
         ax.plot(t, path.exact[path.measure], color="C0", lw=1.8, label=f"exact {path.measure}")
+        _error_band(ax, t, path.exact, path.measure, color="C0")
     ax.plot(t, path.soft, color="C0", lw=1.0, ls=":", label=f"soft {path.measure}")
     if path.initial_exact is not None:
         ax.plot(
@@ -128,6 +130,7 @@ def plot_quality(path, out, title: str) -> None:
             ls="--",
             label=f"initial tour, exact {path.measure}",
         )
+        _error_band(ax, t, path.initial_exact, path.measure, color="C7")
     better = "higher" if MAXIMISE[path.measure] else "lower"
     ax.set_xlabel("frame")
     ax.set_ylabel(f"{path.measure} ({better} is better)")
@@ -151,10 +154,29 @@ def plot_quality(path, out, title: str) -> None:
         lines, labels = lines + l2, labels + lab2
     ax.set_title(title)
     fig.tight_layout()
-    fig.legend(lines, labels, loc="upper center", ncol=3, fontsize=8, frameon=False,
-               bbox_to_anchor=(0.5, 0.0))
+    fig.legend(
+        lines,
+        labels,
+        loc="upper center",
+        ncol=3,
+        fontsize=8,
+        frameon=False,
+        bbox_to_anchor=(0.5, 0.0),
+    )
     fig.savefig(os.fspath(out), bbox_inches="tight")
     plt.close(fig)
+
+
+def _error_band(ax, t, values: dict, measure: str, **style) -> None:
+    """Shade ``values[measure]`` ± ``values[measure + "_error"]`` (the exact values' error
+    estimates), if ``values`` has them; non-finite frames are left out."""
+    err = values.get(f"{measure}_error")
+    if err is None:
+        return
+    v, e = np.asarray(values[measure], np.float64), np.asarray(err, np.float64)
+    ok = np.isfinite(v) & np.isfinite(e)
+    lo, hi = np.where(ok, v - e, np.nan), np.where(ok, v + e, np.nan)
+    ax.fill_between(t, lo, hi, alpha=0.3, lw=0, **style)
 
 
 def save_animation(images: np.ndarray, out: str, fps: float = 20.0) -> str:

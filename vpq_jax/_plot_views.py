@@ -123,14 +123,24 @@ def plot_views(images: list[np.ndarray], captions: list[str], path, title: str) 
 
 
 def plot_kl_curve(
-    curves: dict[str, np.ndarray], path, title: str, points: dict | None = None
+    curves: dict[str, np.ndarray],
+    path,
+    title: str,
+    points: dict | None = None,
+    errors: dict[str, np.ndarray] | None = None,
 ) -> None:
-    """Mixture KL against the number of views, one line per entry of ``curves`` and one
-    marker per entry ``label: (views, KL)`` of ``points``."""
+    """Mixture KL against the number of views, one line per entry of ``curves`` (with a
+    band of ± ``errors[label]``, the exact values' error estimates, where given and
+    finite) and one marker per entry ``label: (views, KL)`` of ``points``."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6.0, 4.0), dpi=110)
     for i, (label, c) in enumerate(curves.items()):
-        ax.plot(np.arange(1, len(c) + 1), c, marker="os^D"[i % 4], label=label)
+        x = np.arange(1, len(c) + 1)
+        (line,) = ax.plot(x, c, marker="os^D"[i % 4], label=label)
+        err = None if errors is None else errors.get(label)
+        if err is not None and np.all(np.isfinite(err)):
+            c, err = np.asarray(c, np.float64), np.asarray(err, np.float64)
+            ax.fill_between(x, c - err, c + err, color=line.get_color(), alpha=0.3, lw=0)
     for label, (x, y) in (points or {}).items():
         ax.scatter([x], [y], marker="*", s=160, c="red", zorder=5, label=label)
     ax.set_xlabel("number of views")

@@ -22,7 +22,7 @@ import vpq_jax  # noqa: E402
 
 NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
 PATHS = sorted(NOTEBOOKS.glob("[0-9][0-9]_*.ipynb"))
-CELL_TIMEOUT = 180  # seconds per cell; a whole notebook takes well under a minute in FAST
+CELL_TIMEOUT = 180  # seconds per cell; a whole notebook takes under two minutes in FAST
 
 
 def _env() -> dict[str, str]:

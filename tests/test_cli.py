@@ -244,8 +244,14 @@ def test_sphere_converged_by_default(cube: Path, tmp_path: Path, capsys) -> None
     assert float(error) == pytest.approx(rec["measures"]["kl_error"][i], rel=0.05)
 
 
-DEMO_OUTPUTS = ("best.png", "sphere.png", "result.json", "views.png", "kl_curve.png",
-                "selection.json")
+DEMO_OUTPUTS = (
+    "best.png",
+    "sphere.png",
+    "result.json",
+    "views.png",
+    "kl_curve.png",
+    "selection.json",
+)
 
 
 def test_demo_runs_best_view_and_selection(tmp_path: Path, capsys) -> None:
@@ -267,8 +273,9 @@ def test_demo_runs_best_view_and_selection(tmp_path: Path, capsys) -> None:
     assert best["exact_value"] == pytest.approx(again["kl"], rel=1e-5)
     sel = json.loads((out / "selection.json").read_text())
     assert len(sel["eyes"]) == 6 and sel["stop"] == "n" and sel["joint"] is not None
-    sa = np.stack([vq.exact_view(mesh, np.array(e), resolution=64).solid_angles
-                   for e in sel["eyes"]])
+    sa = np.stack(
+        [vq.exact_view(mesh, np.array(e), resolution=64).solid_angles for e in sel["eyes"]]
+    )
     mix = float(vq.mixture_kl(sa, mesh.face_areas))
     assert sel["exact_kl"] == pytest.approx(mix, rel=1e-5)
     assert sel["exact_kl_curve"][-1] == pytest.approx(sel["joint"]["exact_before"])
@@ -280,8 +287,20 @@ def test_demo_runs_best_view_and_selection(tmp_path: Path, capsys) -> None:
 
 def test_best_view_json(tmp_path: Path, capsys) -> None:
     out = tmp_path / "bv"
-    argv = ["best-view", "demo:blocks", "--measure", "entropy", "--starts", "4",
-            "--resolution", "64", "--out", str(out), "--json", "--quiet"]
+    argv = [
+        "best-view",
+        "demo:blocks",
+        "--measure",
+        "entropy",
+        "--starts",
+        "4",
+        "--resolution",
+        "64",
+        "--out",
+        str(out),
+        "--json",
+        "--quiet",
+    ]
     assert main(argv) == 0
     record = json.loads(capsys.readouterr().out)  # the JSON document alone on stdout
     assert record["measure"] == "entropy" and record["maximise"] is True
@@ -294,8 +313,19 @@ def test_best_view_json(tmp_path: Path, capsys) -> None:
 
 def test_select_threshold(tmp_path: Path, capsys) -> None:
     out = tmp_path / "sel"
-    argv = ["select", "demo:blocks", "--threshold", "0.05", "--candidates", "162",
-            "--resolution", "64", "--out", str(out), "--quiet"]
+    argv = [
+        "select",
+        "demo:blocks",
+        "--threshold",
+        "0.05",
+        "--candidates",
+        "162",
+        "--resolution",
+        "64",
+        "--out",
+        str(out),
+        "--quiet",
+    ]
     assert main(argv) == 0
     sel = json.loads((out / "selection.json").read_text())
     assert sel["stop"] in ("threshold", "max_views")

@@ -67,8 +67,11 @@ def _bad_outs(tmp_path: Path) -> list[tuple[str, str]]:
     plain = tmp_path / "file.txt"
     plain.write_text("a regular file\n")
     outs = [
-        (str(plain / "sub"), r"cannot write to the output directory .*file\.txt/sub: .*"
-         r"file\.txt is not a directory"),
+        (
+            str(plain / "sub"),
+            r"cannot write to the output directory .*file\.txt/sub: .*"
+            r"file\.txt is not a directory",
+        ),
         (str(plain / "a" / "b"), r"file\.txt is not a directory"),
     ]
     if sys.platform.startswith("linux"):

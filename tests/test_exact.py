@@ -136,8 +136,13 @@ def split_cube(splits: tuple[int, ...]) -> trimesh.Trimesh:
                 tri = [[0, 1, 2], [0, 2, 3]]
                 # outward normal: (p1-p0) x (p2-p0) = e_u x e_w, whose sign depends on axis
                 e = np.cross(np.eye(3)[u], np.eye(3)[w])[axis] * s
-                faces.extend([[base + t[0], base + t[c], base + t[3 - c]] for t in tri
-                              for c in ((1,) if e > 0 else (2,))])
+                faces.extend(
+                    [
+                        [base + t[0], base + t[c], base + t[3 - c]]
+                        for t in tri
+                        for c in ((1,) if e > 0 else (2,))
+                    ]
+                )
     return trimesh.Trimesh(np.array(verts), np.array(faces), process=False)
 
 

@@ -43,9 +43,7 @@ def test_similarity_invariance(seed):
     up = np.array([0.0, 1.0, 0.0])
     for eye in eyes:
         a = vq.exact_view(mesh, eye, resolution=128, up=up)
-        b = vq.exact_view(
-            moved, t[:3, :3] @ eye + t[:3, 3], resolution=128, up=t[:3, :3] @ up
-        )
+        b = vq.exact_view(moved, t[:3, :3] @ eye + t[:3, 3], resolution=128, up=t[:3, :3] @ up)
         # the item buffers agree except for a few pixels exactly on edges
         assert (a.item_buffer == b.item_buffer).mean() > 0.999
         ma, mb = vq.view_measures(mesh, a), vq.view_measures(moved, b)

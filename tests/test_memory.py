@@ -161,18 +161,25 @@ def _run_limited(argv: list[str], limit: int) -> subprocess.CompletedProcess:
     [
         # the tiled exact pass holds the item buffer and a few tiles: 16384^2 (~2.4 GiB
         # estimated, 1.2 GB measured) fits under 6 GiB now, so the case runs under 2.5 GiB
-        (["measure", "{mesh}", "--eye", "3,2,1", "--resolution", "16384"],
-         _memory.exact_view_bytes(16384, 12), 5 * 2**29),
-        (["sphere", "{mesh}", "--views", "1000000000", "--out", "{out}", "--quiet"],
-         _memory.sphere_points_bytes(10**9), 6 * 2**30),
-        (["verify", "{mesh}", "--samples", "1000000000", "--out", "{out}", "--quiet"],
-         _memory.soft_build_bytes(12, 10**9, 8192), 6 * 2**30),
+        (
+            ["measure", "{mesh}", "--eye", "3,2,1", "--resolution", "16384"],
+            _memory.exact_view_bytes(16384, 12),
+            5 * 2**29,
+        ),
+        (
+            ["sphere", "{mesh}", "--views", "1000000000", "--out", "{out}", "--quiet"],
+            _memory.sphere_points_bytes(10**9),
+            6 * 2**30,
+        ),
+        (
+            ["verify", "{mesh}", "--samples", "1000000000", "--out", "{out}", "--quiet"],
+            _memory.soft_build_bytes(12, 10**9, 8192),
+            6 * 2**30,
+        ),
     ],
     ids=["measure-16384", "sphere-1e9-views", "verify-1e9-samples"],
 )
-def test_cli_refuses_under_an_address_space_limit(
-    tmp_path: Path, argv, estimate, limit
-) -> None:
+def test_cli_refuses_under_an_address_space_limit(tmp_path: Path, argv, estimate, limit) -> None:
     """The issue's cases under an address-space limit (6 GiB, the issue's): one line naming
     the memory needed, exit 2 (they were MemoryError tracebacks), and no output left."""
     mesh = tmp_path / "box.obj"
@@ -183,8 +190,9 @@ def test_cli_refuses_under_an_address_space_limit(
     lines = run.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("vpq: error: "), run.stderr
     need = re.escape(_memory.format_bytes(estimate))
-    assert re.search(rf"needs about {need} of memory, but only [\d.]+ [GM]iB is available",
-                     lines[0]), lines[0]
+    assert re.search(
+        rf"needs about {need} of memory, but only [\d.]+ [GM]iB is available", lines[0]
+    ), lines[0]
     assert not out.exists()
 
 

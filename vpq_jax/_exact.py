@@ -33,12 +33,11 @@ from jaxtyping import Float, Int
 
 from . import _converged, _raycast
 from ._camera import Camera, make_camera
-from ._errors import CameraError
+from ._errors import AUTO, CameraError, VPQError, check_resolution
 from ._memory import require_exact_view
 from ._mesh import Mesh
 
 FOUR_PI = 4.0 * np.pi
-AUTO = "auto"
 IMAGE_RESOLUTION = 512  # the image under resolution="auto" (the heuristic is on pixels)
 
 
@@ -189,12 +188,13 @@ def parse_resolution(
     resolution: int | str, image_resolution: int = IMAGE_RESOLUTION
 ) -> tuple[int, bool]:
     """The item buffer's side and whether the solid angles are converged, from a
-    ``resolution`` of ``"auto"`` or a number of pixels."""
+    ``resolution`` of ``"auto"`` or a number of pixels (`CameraError` otherwise; the
+    number's range is `make_camera`'s)."""
     if isinstance(resolution, str):
-        if resolution.strip().lower() != AUTO:
-            raise CameraError(
-                f"resolution must be 'auto' or a number of pixels, got {resolution!r}"
-            )
+        try:
+            check_resolution("resolution", resolution, 1)
+        except VPQError as exc:
+            raise CameraError(str(exc)) from None
         return image_resolution, True
     return resolution, False
 

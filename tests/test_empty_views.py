@@ -99,7 +99,9 @@ def test_edge_on_view_is_empty_not_an_error(plane):
     # the eye in the plane z = 0: every ray is parallel to the mesh (was EmptyViewError)
     view = vq.exact_view(plane, [3.0 * plane.radius, 0.0, 0.0], resolution=32)
     assert not view.pixel_counts.any() and view.background == 4 * np.pi
-    assert vq.view_measures(plane, view) == {**EMPTY, "visible_faces": 0}
+    # an empty view is exactly empty: its values carry no error
+    errors = {"entropy_error": 0.0, "entropy_background_error": 0.0, "kl_error": 0.0}
+    assert vq.view_measures(plane, view) == {**EMPTY, "visible_faces": 0, **errors}
 
 
 def test_sweep_with_an_edge_on_view_ranks_it_worst():

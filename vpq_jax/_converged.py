@@ -345,10 +345,13 @@ class _View:
     half: float
     skip: float  # rays start this far from the eye along their direction (radii)
     fits: bool  # the image holds the whole bounding sphere (no point leaves the frustum)
+    target: Float[np.ndarray, "3"]  # the point looked at, and its depth: e = t - depth w,
+    depth: float  # so that p - e = (p - t) + depth w loses nothing for a far eye
 
     @staticmethod
     def of(mesh: Mesh, camera: Camera) -> _View:
         e = mesh.local(camera.eye)
+        t = mesh.local(camera.target)
         half = float(np.tan(np.radians(camera.fov) / 2))
         dist = float(np.linalg.norm(e))
         skip = max(0.0, dist - 1.0 - MARGIN)
@@ -357,18 +360,25 @@ class _View:
         fits = off + float(np.arcsin(min(1.0, 1.0 / dist))) <= np.radians(camera.fov) / 2 * (
             1 - 1e-9
         )
-        return _View(e, camera.right, camera.up, camera.forward, half, skip, fits)
+        depth = float(np.linalg.norm(t - e))
+        w = camera.forward
+        return _View(e, camera.right, camera.up, w, half, skip, fits, t, depth)
+
+    def relative(self, p: Float[np.ndarray, "*n 3"]) -> Float[np.ndarray, "*n 3"]:
+        """p - e in the camera's basis (right, up, forward), from p - t: no large term
+        cancels for a far eye."""
+        rel = p - self.target
+        return np.stack(
+            [rel @ self.right, rel @ self.up, rel @ self.forward + self.depth], axis=-1
+        )
 
     def project(self, p: Float[np.ndarray, "*n 3"]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Image-plane coordinates in cells of the `GRID` (u right, v down, [0, GRID] over
         the image) and the depth along the forward axis."""
-        rel = p - self.eye
-        depth = rel @ self.forward
+        x, y, depth = np.moveaxis(self.relative(p), -1, 0)
         safe = np.where(depth > _NEAR, depth, 1.0)
         s = GRID / (2.0 * self.half)
-        u = (rel @ self.right / safe) * s + GRID / 2
-        v = GRID / 2 - (rel @ self.up / safe) * s
-        return u, v, depth
+        return (x / safe) * s + GRID / 2, GRID / 2 - (y / safe) * s, depth
 
 
 @dataclasses.dataclass(frozen=True)
@@ -421,7 +431,7 @@ def _contours(geo: Geometry, view: _View) -> _Contours:
 def _clip_near(view: _View, p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, ...]:
     """Project segments pq, cut where they pass behind the eye: (u0, v0, u1, v1) of those
     that do not lie wholly behind it, and which those are."""
-    dp, dq = (p - view.eye) @ view.forward, (q - view.eye) @ view.forward
+    dp, dq = view.relative(p)[:, 2], view.relative(q)[:, 2]
     keep = (dp > _NEAR) | (dq > _NEAR)
     p, q, dp, dq = p[keep], q[keep], dp[keep], dq[keep]
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -455,7 +465,8 @@ def _classify(
     area = np.zeros(n)
     kern.classify(
         np.ascontiguousarray(tri),
-        view.eye,
+        view.target,
+        view.depth,
         view.right,
         view.up,
         view.forward,
@@ -492,19 +503,21 @@ def _visible(
 
     def run(a: int) -> None:
         b = min(len(faces), a + step)
-        d = points[a:b] - view.eye
-        dist = np.sqrt(np.einsum("nd,nd->n", d, d))
-        unit = d / dist[:, None]
-        org = view.eye + view.skip * unit
+        cam = view.relative(points[a:b])  # p - e in the camera's basis
+        dist = np.sqrt(np.einsum("nd,nd->n", cam, cam))
+        unit = cam @ np.stack([view.right, view.up, view.forward])  # world frame
+        unit /= dist[:, None]
+        # from the point back to where the rays start (no large terms for a far eye)
+        length = dist - view.skip
+        org = points[a:b] - length[:, None] * unit
         res = scene.run(org.astype(np.float32), unit.astype(np.float32), output=1)
-        prim, far = res["primID"], res["tfar"] + view.skip
+        prim, far = res["primID"], res["tfar"]
         # another face at the point's own depth (lying on it) takes the ray, as in the
         # item buffer: only a hit of the face itself, or none, or beyond it, sees it
-        seen = (prim == faces[a:b]) | (prim < 0) | (far > dist + tol.grazing)
+        seen = (prim == faces[a:b]) | (prim < 0) | (far > length + tol.grazing)
         if not view.fits:  # the image may not hold every point: its frustum
-            fw = d @ view.forward
-            lim = view.half * fw
-            seen &= (fw > _NEAR) & (np.abs(d @ view.right) <= lim) & (np.abs(d @ view.up) <= lim)
+            lim = view.half * cam[:, 2]
+            seen &= (cam[:, 2] > _NEAR) & (np.abs(cam[:, 0]) <= lim) & (np.abs(cam[:, 1]) <= lim)
         vis[a:b] = seen
 
     if threads <= 1 or len(starts) <= 1:

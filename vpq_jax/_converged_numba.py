@@ -133,7 +133,8 @@ def _crosses(ax, ay, bx, by, cx, cy, s, lab, lbc, lca, px, py, qx, qy, lpq):
 @nb.njit(cache=True, nogil=True)
 def classify(
     tri,
-    eye,
+    target,
+    depth,
     right,
     up,
     forward,
@@ -177,10 +178,10 @@ def classify(
         centre[k] = 0
         behind = False
         for j in range(3):
-            x = tri[k, j, 0] - eye[0]
-            y = tri[k, j, 1] - eye[1]
-            z = tri[k, j, 2] - eye[2]
-            d = x * forward[0] + y * forward[1] + z * forward[2]
+            x = tri[k, j, 0] - target[0]  # p - e = (p - t) + depth w: exact for a far eye
+            y = tri[k, j, 1] - target[1]
+            z = tri[k, j, 2] - target[2]
+            d = x * forward[0] + y * forward[1] + z * forward[2] + depth
             if d <= near:
                 behind = True
                 d = 1.0
@@ -205,7 +206,9 @@ def classify(
         if twice == 0.0 or not np.isfinite(twice):
             continue
         s = 1.0 if twice > 0 else -1.0
-        eye_side = normal[k, 0] * eye[0] + normal[k, 1] * eye[1] + normal[k, 2] * eye[2] - offset[k]
+        n_t = normal[k, 0] * target[0] + normal[k, 1] * target[1] + normal[k, 2] * target[2]
+        n_w = normal[k, 0] * forward[0] + normal[k, 1] * forward[1] + normal[k, 2] * forward[2]
+        eye_side = n_t - depth * n_w - offset[k]  # N . e - offset, e = t - depth w
         eye_side = 1.0 if eye_side > 0 else -1.0
         c0 = max(0, int(np.floor(umin)))
         c1 = min(cols - 1, int(np.floor(umax)))
@@ -304,7 +307,11 @@ def solid_angles(tri, e, out):
         la = np.sqrt(ax * ax + ay * ay + az * az)
         lb = np.sqrt(bx * bx + by * by + bz * bz)
         lc = np.sqrt(cx * cx + cy * cy + cz * cz)
-        num = ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx)
+        # a . (b x c) = N . a with N = (b - a) x (c - a): small differences, no cancellation
+        # of the large terms of a far eye
+        ux, uy, uz = bx - ax, by - ay, bz - az
+        vx, vy, vz = cx - ax, cy - ay, cz - az
+        num = ax * (uy * vz - uz * vy) + ay * (uz * vx - ux * vz) + az * (ux * vy - uy * vx)
         den = (
             la * lb * lc
             + (ax * bx + ay * by + az * bz) * lc

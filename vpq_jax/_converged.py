@@ -51,7 +51,8 @@ from ._constants import tol
 from ._mesh import Mesh
 from ._raycast import MARGIN, TILE_RAYS
 
-GRID = 1024  # cells a side of the image plane's grid (segments are bucketed by cell)
+GRID = 1024  # cells a side of the image plane's grid
+BUCKET = 4  # segments are listed by squares of BUCKET x BUCKET cells
 PIECE = 4.0  # cells: pieces are cut down to edges this long (2 pixels of a 512^2 image)
 TIED_PIXELS = 64  # a coinciding face with this many pixels takes the item buffer's value
 TIED_LEVELS = 2  # a smaller one is cut into 4^2 pieces at least
@@ -368,9 +369,7 @@ class _View:
         """p - e in the camera's basis (right, up, forward), from p - t: no large term
         cancels for a far eye."""
         rel = p - self.target
-        return np.stack(
-            [rel @ self.right, rel @ self.up, rel @ self.forward + self.depth], axis=-1
-        )
+        return np.stack([rel @ self.right, rel @ self.up, rel @ self.forward + self.depth], axis=-1)
 
     def project(self, p: Float[np.ndarray, "*n 3"]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Image-plane coordinates in cells of the `GRID` (u right, v down, [0, GRID] over
@@ -395,14 +394,6 @@ class _Contours:
     p0: np.ndarray  # (m, 3) the segments' ends in the bounding-sphere frame
     p1: np.ndarray
 
-    @staticmethod
-    def empty() -> _Contours:
-        """No segments at all (a mask of one cell)."""
-        z, e = np.zeros(0), np.zeros((0, 3))
-        return _Contours(
-            z, z, z, z, np.zeros((GRID + 2) ** 2 + 1, np.int64), np.zeros(0, np.int64), e, e
-        )
-
 
 def _contours(geo: Geometry, view: _View) -> _Contours:
     """The segments that bound what the eye sees: contour edges (between a face that faces
@@ -424,7 +415,8 @@ def _contours(geo: Geometry, view: _View) -> _Contours:
     u0, v0, u1, v1 = (
         np.concatenate([x + 1.0, border[:, k]]) for k, x in enumerate((u0, v0, u1, v1))
     )
-    start, segs = kern.cell_lists(u0, v0, u1, v1, int(n), int(n))
+    side = -(-int(n) // BUCKET)
+    start, segs = kern.cell_lists(u0 / BUCKET, v0 / BUCKET, u1 / BUCKET, v1 / BUCKET, side, side)
     return _Contours(u0, v0, u1, v1, start, segs, p0, p1)
 
 
@@ -451,45 +443,38 @@ def _classify(
     normal: Float[np.ndarray, "n 3"],
     offset: Float[np.ndarray, " n"],
     image: int = 0,
+    threads: int = 1,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per triangle (in the plane n . x = offset): whether a contour segment that does not
     lie wholly beyond that plane crosses its projected interior, or it reaches behind the
     eye; whether it lies wholly outside the image; its longest projected edge in cells;
-    and, for
-    an ``image`` of that many pixels a side, whether it holds one of its pixel centres
-    (`_converged_numba.classify`)."""
+    and, for an ``image`` of that many pixels a side, whether it holds one of its pixel
+    centres (`_converged_numba.classify`, on ``threads`` threads: it holds no GIL)."""
     from . import _converged_numba as kern
 
     n = len(tri)
+    tri, normal, offset = (np.ascontiguousarray(x) for x in (tri, normal, offset))
     flag, outside, centre = (np.zeros(n, np.uint8) for _ in range(3))
-    area = np.zeros(n)
-    kern.classify(
-        np.ascontiguousarray(tri),
-        view.target,
-        view.depth,
-        view.right,
-        view.up,
-        view.forward,
-        GRID / (2.0 * view.half),
-        _NEAR,
-        GRID,
-        lines.start,
-        lines.segs,
-        lines.u0,
-        lines.v0,
-        lines.u1,
-        lines.v1,
-        lines.p0,
-        lines.p1,
-        np.ascontiguousarray(normal),
-        np.ascontiguousarray(offset),
-        image / GRID,
-        flag,
-        outside,
-        area,
-        centre,
-    )
-    return flag > 0, outside > 0, area, centre > 0
+    size = np.zeros(n)
+    fixed = (
+        view.target, view.depth, view.right, view.up, view.forward,
+        GRID / (2.0 * view.half), _NEAR, GRID, BUCKET,
+        lines.start, lines.segs, lines.u0, lines.v0, lines.u1, lines.v1, lines.p0, lines.p1,
+    )  # fmt: skip
+
+    def run(a: int, b: int) -> None:
+        kern.classify(
+            tri[a:b], *fixed, normal[a:b], offset[a:b], image / GRID,
+            flag[a:b], outside[a:b], size[a:b], centre[a:b],
+        )  # fmt: skip
+
+    bounds = np.linspace(0, n, max(1, min(threads, n // 4096)) + 1).astype(int)
+    if len(bounds) <= 2:
+        run(0, n)
+    else:
+        with ThreadPoolExecutor(len(bounds) - 1) as pool:
+            list(pool.map(run, bounds[:-1], bounds[1:]))
+    return flag > 0, outside > 0, size, centre > 0
 
 
 def _visible(
@@ -596,6 +581,7 @@ def converged_angles(
         geo.normal[live],
         geo.offset[live],
         0 if image is None else camera.resolution,
+        threads,
     )
     flag |= geo.tied[live]
     plain = live[~outside & ~flag]
@@ -617,7 +603,9 @@ def converged_angles(
         rays += len(kf)
         om = _solid_angles(kids, view.eye)
         level += 1
-        split, _, size, _ = _classify(view, lines, kids, geo.normal[kf], geo.offset[kf])
+        split, _, size, _ = _classify(
+            view, lines, kids, geo.normal[kf], geo.offset[kf], threads=threads
+        )
         split |= geo.tied[kf] & (level < TIED_LEVELS)
         # a piece is cut again while its longest edge exceeds `PIECE` cells: a sliver is
         # cut as long as it is long, however small its area

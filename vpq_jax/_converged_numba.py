@@ -76,25 +76,31 @@ def _walk(a_u, a_v, b_u, b_v, rows, cols, out, n):
 @nb.njit(cache=True, nogil=True)
 def cell_lists(u0, v0, u1, v1, rows, cols):
     """The segments through each cell, as a CSR table: ``start`` (rows * cols + 1) and
-    ``segs``: cell k holds segs[start[k]:start[k + 1]]."""
+    ``segs``: cell k holds segs[start[k]:start[k + 1]] (a counting sort of the cells that
+    `_walk` visits)."""
     m = len(u0)
     total = 0
     for k in range(m):
         total = _walk(u0[k], v0[k], u1[k], v1[k], rows, cols, None, total)
     cells = np.empty(total, np.int64)
-    owner = np.empty(total, np.int64)
     n = 0
     for k in range(m):
-        n2 = _walk(u0[k], v0[k], u1[k], v1[k], rows, cols, cells, n)
-        owner[n:n2] = k
-        n = n2
-    order = np.argsort(cells, kind="mergesort")
+        n = _walk(u0[k], v0[k], u1[k], v1[k], rows, cols, cells, n)
     start = np.zeros(rows * cols + 1, np.int64)
     for i in range(n):
         start[cells[i] + 1] += 1
     for i in range(rows * cols):
         start[i + 1] += start[i]
-    return start, owner[order]
+    fill = start[:-1].copy()
+    segs = np.empty(n, np.int64)
+    n = 0
+    for k in range(m):
+        n2 = _walk(u0[k], v0[k], u1[k], v1[k], rows, cols, cells, n)
+        for i in range(n, n2):
+            segs[fill[cells[i]]] = k
+            fill[cells[i]] += 1
+        n = n2
+    return start, segs
 
 
 @nb.njit(cache=True, nogil=True, inline="always")
@@ -141,6 +147,7 @@ def classify(
     scale,
     near,
     grid,
+    bucket,
     start,
     segs,
     su0,
@@ -159,14 +166,15 @@ def classify(
 ):
     """For each triangle ``tri[k]`` (3 corners, bounding-sphere frame): project it into
     mask cells (u right, v down; ``scale`` cells per unit of the image plane at depth 1,
-    one cell of margin, the image spanning [1, grid + 1]); ``flag[k]`` = 1 if a corner is
+    one cell of margin, the image spanning [1, grid + 1]; `cell_lists` buckets the
+    segments by ``bucket`` x ``bucket`` cells); ``flag[k]`` = 1 if a corner is
     within ``near`` of the eye plane or behind it, or a contour segment not wholly beyond
     its plane (``normal[k]``, ``offset[k]``) crosses its interior (`_crosses`);
     ``outside[k]`` = 1 if it lies wholly outside the image; ``size[k]`` its longest
     projected edge in cells (inf if it reaches behind the eye); and, if ``img_scale`` > 0,
     ``centre[k]`` = 1 if it holds a pixel centre of the image with ``img_scale`` pixels per
     cell."""
-    cols = grid + 2
+    cols = (grid + 2 + bucket - 1) // bucket  # buckets of bucket x bucket cells
     rows = (len(start) - 1) // cols
     uu = np.empty(3)
     vv = np.empty(3)
@@ -210,10 +218,10 @@ def classify(
         n_w = normal[k, 0] * forward[0] + normal[k, 1] * forward[1] + normal[k, 2] * forward[2]
         eye_side = n_t - depth * n_w - offset[k]  # N . e - offset, e = t - depth w
         eye_side = 1.0 if eye_side > 0 else -1.0
-        c0 = max(0, int(np.floor(umin)))
-        c1 = min(cols - 1, int(np.floor(umax)))
-        r0 = max(0, int(np.floor(vmin)))
-        r1 = min(rows - 1, int(np.floor(vmax)))
+        c0 = max(0, int(np.floor(umin / bucket)))
+        c1 = min(cols - 1, int(np.floor(umax / bucket)))
+        r0 = max(0, int(np.floor(vmin / bucket)))
+        r1 = min(rows - 1, int(np.floor(vmax / bucket)))
         found = False
         for r in range(r0, r1 + 1):
             for c in range(c0, c1 + 1):

@@ -48,9 +48,10 @@ def sweep_rows(mesh: vpq_jax.Mesh, views: int, repeats: int) -> list[list]:
             vpq_jax.exact_sweep(mesh, eyes, **kw)
             times[name].append(time.perf_counter() - t)
     t512, tauto = float(np.median(times["512"])), float(np.median(times["auto"]))
+    stage = f"sweep, {views} views"
     return [
-        [f"sweep, {views} views", "512² item buffer", f"{t512:.1f}", f"{1000 * t512 / views:.0f}", "1.00"],
-        [f"sweep, {views} views", "auto (converged, errors)", f"{tauto:.1f}",
+        [stage, "512² item buffer", f"{t512:.1f}", f"{1000 * t512 / views:.0f}", "1.00"],
+        [stage, "auto (converged, errors)", f"{tauto:.1f}",
          f"{1000 * tauto / views:.0f}", f"{tauto / t512:.2f}"],
     ]  # fmt: skip
 
@@ -68,9 +69,10 @@ def rescore_rows(mesh: vpq_jax.Mesh, repeats: int) -> list[list]:
         base.append(time.perf_counter() - t)
     n = len(res.candidate_eyes)
     ta, tb = float(np.median(auto)), float(np.median(base))
+    stage = f"best_view re-score, {n} views"
     return [
-        [f"best_view re-score, {n} views", "512² item buffer", f"{tb:.2f}", f"{1000 * tb / n:.0f}", "1.00"],
-        [f"best_view re-score, {n} views", "auto (converged, errors)", f"{ta:.2f}",
+        [stage, "512² item buffer", f"{tb:.2f}", f"{1000 * tb / n:.0f}", "1.00"],
+        [stage, "auto (converged, errors)", f"{ta:.2f}",
          f"{1000 * ta / n:.0f}", f"{ta / tb:.2f}"],
     ]  # fmt: skip
 

@@ -23,6 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import SHARED_MESHES, markdown_table  # noqa: E402
 
 import vpq_jax  # noqa: E402
+from vpq_jax._sweep import ranking  # noqa: E402
 
 
 def mesh_row(path: Path, views: int, top: int) -> list:
@@ -30,7 +31,7 @@ def mesh_row(path: Path, views: int, top: int) -> list:
     res = vpq_jax.best_view(mesh, measure="kl")
     eyes = vpq_jax.viewpoints(mesh, vpq_jax.sphere_points(views))
     sweep = vpq_jax.exact_sweep(mesh, eyes, resolution=512, errors=False)
-    order = vpq_jax.ranking(sweep["kl"], False, sweep["visible_faces"] == 0)[:top]
+    order = ranking(sweep["kl"], False, sweep["visible_faces"] == 0)[:top]
     rescored = [vpq_jax.view_measures(mesh, vpq_jax.exact_view(mesh, eyes[i])) for i in order]
     vals = np.array([r["kl"] for r in rescored])
     errs = np.array([r["kl_error"] for r in rescored])

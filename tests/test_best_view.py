@@ -175,7 +175,11 @@ def test_heuristic_and_vmi(two_boxes) -> None:
     view = vq.exact_view(mesh, m.eye, resolution=256)
     p_z = sa.sum(0) / sa.sum()
     assert m.exact_value == pytest.approx(float(vq.kl(view.solid_angles, p_z)), rel=1e-5)
-    assert np.isnan(m.exact_error)  # no estimate for VMI
+    # its estimate: a 256^2 item buffer's distance from the converged view's KL to the
+    # same p(z), plus that one's own estimate (so at least that distance)
+    conv = vq.exact_view(mesh, m.eye)
+    gap = abs(m.exact_value - float(vq.kl(conv.solid_angles, p_z)))
+    assert gap <= m.exact_error < gap + 0.05 * m.exact_value
     # VMI of the reference views themselves agrees with vq.vmi on the same set
     ref_vmi = np.asarray(vq.vmi(sa))
     own = [float(vq.kl(s, p_z)) for s in sa[:5]]

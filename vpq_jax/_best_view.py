@@ -39,7 +39,7 @@ from ._exact import ExactView, exact_view, renderer
 from ._measures import kl
 from ._mesh import Mesh, load_mesh
 from ._soft import DEFAULT_POINTS, SoftModel, finish, pixel_scale
-from ._sweep import MAXIMISE, best_index, compile_scores, view_measures
+from ._sweep import MAXIMISE, best_index, compile_scores, kl_error, view_measures
 from ._viewpoints import DEFAULT_DISTANCE_FACTOR, sphere_points
 
 MEASURES = ("kl", "entropy", "entropy_background", "heuristic", "vmi")
@@ -355,12 +355,15 @@ def exact_value(
 ) -> tuple[float, float, dict[str, float]]:
     """The exact value of ``measure`` for ``view``, its error estimate, and all exact
     measures with theirs (`view_measures`). The heuristic is defined on its image's pixels
-    (error 0); VMI, the KL to the reference views' distribution, has no estimate (NaN)."""
+    (error 0); VMI, the KL to the reference views' distribution, gets the KL estimate of
+    the view against that distribution (`_sweep.kl_error`; the reference's own error is
+    not in it)."""
     values = view_measures(mesh, view)
     if measure == "vmi":
         ref = _vmi.exact_reference(mesh, distance, resolution)
         values["vmi"] = float(kl(view.solid_angles, ref))
-    error = values.get(f"{measure}_error", 0.0 if measure == "heuristic" else np.nan)
+        values["vmi_error"] = kl_error(view, ref)  # the view's part (not the reference's)
+    error = values.get(f"{measure}_error", 0.0)  # the heuristic is exact on its image
     return values[measure], float(error), values
 
 

@@ -107,6 +107,23 @@ def _converged_errors(mesh: Mesh, view: ExactView) -> dict[str, float]:
     return {k: float(e) for k, e in zip(ERROR_MEASURES, err, strict=True)}
 
 
+def kl_error(view: ExactView, q: Float[np.ndarray, " faces"]) -> float:
+    """The error estimate of KL(p_view || q) for any reference distribution ``q`` (VMI's
+    reference views' distribution, or the areas), as `measure_errors` estimates KL's
+    (for an item buffer: its distance from the converged value plus that one's)."""
+    conv = view.converged_view()
+    if not np.any(conv.solid_angles > 0):
+        return 0.0
+    fine, coarse, rss = (
+        np.asarray(x, np.float64)[2] for x in _step_terms(conv.solid_angles, conv.step, q)
+    )
+    with np.errstate(invalid="ignore"):
+        err = abs(fine - coarse) + rss + ERROR_FLOOR * abs(fine)
+    if conv is not view:
+        err += abs(float(kl(view.solid_angles, q)) - float(fine))
+    return float(err) if np.isfinite(err) else float("inf")
+
+
 def measure_errors(mesh: Mesh, view: ExactView, values: dict[str, float]) -> dict[str, float]:
     """``"<measure>_error"`` for each of `ERROR_MEASURES` of ``view`` whose ``values`` are
     given: a converged view's own estimate; an item buffer's distance from the converged

@@ -282,7 +282,7 @@ def test_verify_validates_arguments(ellipsoid, ellipsoid_run, scene):
         vq.verify(scene, model=model)
     with pytest.raises(ValueError, match="resolution must be 'auto' or a positive integer"):
         vq.verify(ellipsoid, model=model, resolution=0)
-    with pytest.raises(vq.CameraError, match="resolution must be 'auto' or a number of pixels"):
+    with pytest.raises(vq.CameraError, match="resolution must be 'auto' or an integer"):
         vq.verify(ellipsoid, model=model, resolution="fine")
     with pytest.raises(ValueError, match="n must be a positive integer"):
         vq.verify(ellipsoid, model=model, views=0)

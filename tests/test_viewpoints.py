@@ -454,6 +454,10 @@ def test_exact_view_missing_the_object(cube):
         "kl": np.inf,
         "heuristic": 0.0,
         "visible_faces": 0,
+        # the converged view is empty too: exactly, with no error
+        "entropy_error": 0.0,
+        "entropy_background_error": 0.0,
+        "kl_error": 0.0,
     }
     # control: the same fov at the centre sees the cube's front face
     view = vpq_jax.exact_view(cube, eye, resolution=16, fov=2.0)

@@ -9,7 +9,7 @@ References, each independent of vpq_jax:
   of it covered by the central projection (from the eye) of the faces in front, clipped
   to it (Sutherland-Hodgman: both are convex) and summed as a fan of triangles;
 * interpenetrating solids, whose crossing curves have no closed form: a 2048^2 item
-  buffer, whose own per-face error is bounded by the pixels along each face's outline.
+  buffer, whose own per-face error comes from the pixels along each face's outline.
 """
 
 import numpy as np

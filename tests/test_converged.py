@@ -370,18 +370,7 @@ def _outline_pixels(ids: np.ndarray, faces: int) -> np.ndarray:
     return np.bincount(inner[edge & (inner >= 0)], minlength=faces)
 
 
-_CROSSING_BUG = pytest.mark.xfail(
-    strict=True,
-    reason="package bug: a crossing segment lies in the planes of both its faces, but its "
-    "ends are float32 Embree hits (~1e-8 radii off them) and _behind_side's tolerance is "
-    "1e-9: for face 13 the segment it shares with face 10 counts as 'beyond its plane', "
-    "so the pieces it crosses are never cut (face 13 off by 4.9e-4 of the total)",
-)
-
-
-@pytest.mark.parametrize(
-    "k", [pytest.param(0, marks=_CROSSING_BUG), 1, 2, 3], ids=lambda k: f"eye{k}"
-)
+@pytest.mark.parametrize("k", [0, 1, 2, 3], ids=lambda k: f"eye{k}")
 def test_interpenetrating_boxes(boxes, k):
     """Reference: a 2048^2 item buffer (no closed form for the crossing curves). Its error
     for a face is that of the pixel centres along the face's outline, each misassigning a

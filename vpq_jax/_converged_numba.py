@@ -277,9 +277,9 @@ def classify(
 def _behind_side(p, q, normal, offset, eye_side, k):
     a = normal[k, 0] * p[0] + normal[k, 1] * p[1] + normal[k, 2] * p[2] - offset[k]
     b = normal[k, 0] * q[0] + normal[k, 1] * q[1] + normal[k, 2] * q[2] - offset[k]
-    tol = 1e-9 * (
-        abs(offset[k]) + np.sqrt(normal[k, 0] ** 2 + normal[k, 1] ** 2 + normal[k, 2] ** 2)
-    )
+    # 1e-6 radii: a crossing segment lies in its faces' planes, its ends are float32 hits
+    n_len = np.sqrt(normal[k, 0] ** 2 + normal[k, 1] ** 2 + normal[k, 2] ** 2)
+    tol = 1e-6 * n_len + 1e-12 * abs(offset[k])
     return eye_side * a < -tol and eye_side * b < -tol
 
 

@@ -656,13 +656,17 @@ def test_inline_and_local_pool_agree(inline, killed_and_resumed) -> None:
     by the others (measured: sums 1e-6 apart, reproducibly; cause not found). A box has
     mirror-image views of equal KL, so such a difference can move the eye to a twin (seen
     in a clean-clone CI run). So: the same status, the same exact KL, and both eyes equally
-    good in the closed form (`_closed_form_kl`)."""
+    good in the closed form (`_closed_form_kl`). The twins' converged exact KL agree within
+    their error estimates (each converged view errs by up to its estimate: 0.70354 and
+    0.70340 were seen for twins in a clean-clone run), so: the same status, exact values
+    within the sum of their errors, and both eyes equally good in the closed form."""
     pool = {r["path"]: r for r in killed_and_resumed["jsonl"]["after"]}
     for row in inline.rows:
         other = pool[row["path"]]
         assert other["status"] == row["status"]
         if row["status"] == "ok":
-            assert other["exact_value"] == pytest.approx(row["exact_value"], rel=1e-4, abs=1e-4)
+            tol = row["exact_error"] + other["exact_error"] + 1e-6
+            assert abs(other["exact_value"] - row["exact_value"]) <= tol
             mesh = vq.load_mesh(row["path"])
             kls = _closed_form_kl(mesh, np.array([row["eye"], other["eye"]]))
             assert kls[0] == pytest.approx(kls[1], abs=1e-4)

@@ -33,9 +33,12 @@ image's frustum):
 Each face's ``step`` is its change at its last level of subdivision (the value of the
 level above: a group of four leaves counts as their parent, seen by the middle child's
 ray, which is the parent's centroid), the basis of `vpq_jax._sweep`'s error estimates.
-What is left out: a visibility ray that meets another face less than `tol.grazing`
-radii beyond its point sees it (coinciding faces aside); a contour cutting only a corner
-of a piece smaller than `PIECE` is not followed further.
+A visibility ray sees its point when the first face it meets is the point's own, or none
+(it grazed an edge), or one more than `tol.grazing` radii beyond the point; another face
+at the point's own depth takes the ray, as in the item buffer. What is left out: a
+contour cutting only a corner of a piece smaller than `PIECE` is not followed further,
+and the error estimate misses the sum of the finest pieces' errors along a contour that
+runs parallel to the subdivision (tests/test_converged.py, a strict xfail).
 """
 
 from __future__ import annotations

@@ -542,8 +542,21 @@ def test_killed_batch_resumes_where_it_stopped(killed_and_resumed, meshes: Path,
         assert not Path(f"{run['out']}{JOURNAL_SUFFIX}").exists()
 
 
-RERUN_KILL_AFTER = 2  # new rows
+RERUN_KILL_AFTER = 1  # new rows
 SIGNALS = [signal.SIGINT, signal.SIGKILL]
+
+
+def _new_lines(out: Path, fmt: str) -> int:
+    """Rows a rerun has written so far, from the raw files (cheap enough to poll without
+    falling behind a fast rerun: parsing four results files each round did, in a CI run,
+    until the reruns had finished): the lines appended to the 22 of a JSONL file, or the
+    lines of a Parquet file's journal."""
+    try:
+        if fmt == "jsonl":
+            return out.read_bytes().count(b"\n") - 22
+        return Path(f"{out}{JOURNAL_SUFFIX}").read_bytes().count(b"\n")
+    except FileNotFoundError:
+        return 0
 
 
 @pytest.fixture(scope="module")
@@ -565,10 +578,7 @@ def rerun_killed(killed_and_resumed, meshes: Path, worker_env, tmp_path_factory)
     try:
         while waiting:
             for c in sorted(waiting, key=str):
-                rows = read_results(runs[c]["out"])
-                if sum(json.loads(r["options"])["distance_factor"] == 4.0 for r in rows) >= (
-                    RERUN_KILL_AFTER
-                ):
+                if _new_lines(runs[c]["out"], c[0]) >= RERUN_KILL_AFTER:
                     os.killpg(procs[c].pid, c[1])
                     runs[c]["stderr"] = procs[c].communicate(timeout=60)[1]
                     runs[c]["returncode"] = procs[c].returncode

@@ -572,7 +572,9 @@ def rerun_killed(killed_and_resumed, meshes: Path, worker_env, tmp_path_factory)
         out = d / f"{s.name}.{f}"
         shutil.copyfile(killed_and_resumed[f]["out"], out)
         runs[f, s] = {"out": out, "before": read_results(out)}
-    args = [str(meshes), *SMALL_ARGS, "--distance-factor=4", "--quiet", "--json"]
+    # --samples too: each row then builds its soft model anew (seconds), so that the rerun
+    # cannot finish between two polls (on a fresh clone it did, with the cached models)
+    args = [str(meshes), *SMALL_ARGS, "--distance-factor=4", "--samples=600", "--quiet", "--json"]
     procs = {c: _start([*args, "--out", str(runs[c]["out"])], worker_env) for c in cases}
     waiting, deadline = set(cases), time.monotonic() + 300
     try:

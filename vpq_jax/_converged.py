@@ -44,7 +44,6 @@ runs parallel to the subdivision (tests/test_converged.py, a strict xfail).
 from __future__ import annotations
 
 import dataclasses
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 from jaxtyping import Bool, Float, Int
@@ -52,7 +51,7 @@ from jaxtyping import Bool, Float, Int
 from ._camera import Camera
 from ._constants import tol
 from ._mesh import Mesh
-from ._raycast import MARGIN, TILE_RAYS
+from ._raycast import MARGIN, TILE_RAYS, run_all
 
 GRID = 1024  # cells a side of the image plane's grid
 BUCKET = 4  # segments are listed by squares of BUCKET x BUCKET cells
@@ -472,11 +471,7 @@ def _classify(
         )  # fmt: skip
 
     bounds = np.linspace(0, n, max(1, min(threads, n // 4096)) + 1).astype(int)
-    if len(bounds) <= 2:
-        run(0, n)
-    else:
-        with ThreadPoolExecutor(len(bounds) - 1) as pool:
-            list(pool.map(run, bounds[:-1], bounds[1:]))
+    run_all(run, bounds[:-1], len(bounds) - 1, bounds[1:])
     return flag > 0, outside > 0, size, centre > 0
 
 
@@ -508,12 +503,7 @@ def _visible(
             seen &= (cam[:, 2] > _NEAR) & (np.abs(cam[:, 0]) <= lim) & (np.abs(cam[:, 1]) <= lim)
         vis[a:b] = seen
 
-    if threads <= 1 or len(starts) <= 1:
-        for a in starts:
-            run(a)
-    else:
-        with ThreadPoolExecutor(threads) as pool:
-            list(pool.map(run, starts))
+    run_all(run, starts, threads)
     return vis
 
 

@@ -177,6 +177,19 @@ class Rays:
         return self._columns((-bb - root) / (2.0 * a), (-bb + root) / (2.0 * a))
 
 
+def run_all(work: Callable[..., None], starts, threads: int, *rest) -> None:
+    """``work(start, *others)`` for each start (and the matching items of ``rest``), on
+    up to ``threads`` threads (Embree and the numba kernels release the GIL); in this
+    thread when there is one thread or one start."""
+    items = list(zip(starts, *rest, strict=True))
+    if threads <= 1 or len(items) <= 1:
+        for item in items:
+            work(*item)
+    else:
+        with ThreadPoolExecutor(min(threads, len(items))) as pool:
+            list(pool.map(lambda item: work(*item), items))
+
+
 def altitudes(tri: Float[np.ndarray, "faces 3 3"]) -> Float[np.ndarray, "faces 3"]:
     """Each triangle's altitude from each corner (0 for degenerate ones): a point's
     barycentric coordinate k times altitude k is its distance from the edge opposite k."""
@@ -339,13 +352,7 @@ def _cast_tiles(
         k = k[margin < limit]
         near.append((r0 + k // (c1 - c0)) * n + c0 + k % (c1 - c0))  # list.append: atomic
 
-    starts = range(0, n, step)
-    if threads <= 1 or len(starts) <= 1:
-        for r0 in starts:
-            tile(r0)
-    else:
-        with ThreadPoolExecutor(threads) as pool:
-            list(pool.map(tile, starts))
+    run_all(tile, range(0, n, step), threads)
     return np.concatenate(near) if near else np.zeros(0, np.int64)
 
 

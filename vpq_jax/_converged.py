@@ -64,6 +64,7 @@ _EDGE_INSET = 1e-3  # crossing rays run this fraction of the way in from an edge
 _CROSS_ROUNDS = 8  # faces a crossing ray may look past
 _PLANE_DIGITS = 6  # a face's plane, in radii, to this many decimals
 _SMALL_PLANE = 64  # faces of a plane tested pair by pair (larger planes: by boxes first)
+_PRUNE_ROUNDS = 1  # rounds of dropping hidden segments and testing crossed faces again
 
 
 class Geometry:
@@ -110,6 +111,8 @@ class Geometry:
         vpos[merged] = pos
         self.pair_ends = np.stack([vpos[lo[two]], vpos[hi[two]]], axis=1)  # (E, 2, 3)
         self.fixed = np.stack([vpos[lo[other]], vpos[hi[other]]], axis=1)  # (B, 2, 3)
+        # a boundary edge's one face (-1 for a non-manifold edge)
+        self.fixed_face = np.where(count[count != 2] == 1, face[other], -1)
         grp = np.cumsum(np.r_[True, key[1:] != key[:-1]]) - 1  # each record's edge
         self.sealed = self._sealed(mesh, two, up, face, grp, count)
 
@@ -395,31 +398,60 @@ class _Contours:
     segs: np.ndarray
     p0: np.ndarray  # (m, 3) the segments' ends in the bounding-sphere frame
     p1: np.ndarray
+    # (m, 2) the faces whose edge a segment is (-1: none, or not to be trusted), and
+    # whether the first one alone decides if the segment can be seen (`_hidden_segments`)
+    faces: np.ndarray
+    first_decides: np.ndarray
 
 
-def _contours(geo: Geometry, view: _View) -> _Contours:
+def _contours(geo: Geometry, view: _View, side: Float[np.ndarray, " faces"]) -> _Contours:
     """The segments that bound what the eye sees: contour edges (between a face that faces
-    the eye and one that does not), boundary and non-manifold edges,
-    curves where surfaces cross, and the image's border."""
+    the eye and one that does not: ``side`` = N . e - offset > 0), boundary and
+    non-manifold edges, curves where surfaces cross, and the image's border."""
     from . import _converged_numba as kern
 
-    side = geo.normal @ view.eye - geo.offset  # > 0: the eye sees the front
     a, b = geo.pair[:, 0], geo.pair[:, 1]
     flips = np.sign(side[a]) != np.sign(side[b])
     ends = np.concatenate([geo.pair_ends[flips], geo.fixed, geo.crossings])
+    # a contour edge of a closed surface: its face turned to the eye first
+    pair = geo.pair[flips]
+    turned = geo.sealed[pair[:, 0]] * side[pair[:, 0]] > 0
+    pair = np.where(turned[:, None], pair, pair[:, ::-1])
+    none = np.full(len(geo.crossings), -1)
+    faces = np.concatenate([
+        pair, np.stack([geo.fixed_face, np.full(len(geo.fixed), -1)], axis=1),
+        np.stack([none, none], axis=1),
+    ])  # fmt: skip
+    first = np.concatenate([geo.sealed[pair[:, 0]] != 0, np.ones(len(geo.fixed), bool), none > 0])
     u0, v0, u1, v1, keep = _clip_near(view, ends[:, 0], ends[:, 1])
     far = view.eye + 4.0 * view.forward  # the border lies nowhere: never behind a face
     p0 = np.concatenate([ends[keep, 0], np.repeat(view.eye[None], 4, axis=0)])
     p1 = np.concatenate([ends[keep, 1], np.repeat(far[None], 4, axis=0)])
+    faces = np.concatenate([faces[keep], np.full((4, 2), -1)])
+    first = np.concatenate([first[keep], np.zeros(4, bool)])
     n = GRID + 2.0
     lo, hi = 1.0, GRID + 1.0  # the image's border, in mask cells
     border = np.array([[lo, lo, hi, lo], [hi, lo, hi, hi], [hi, hi, lo, hi], [lo, hi, lo, lo]])
     u0, v0, u1, v1 = (
         np.concatenate([x + 1.0, border[:, k]]) for k, x in enumerate((u0, v0, u1, v1))
     )
-    side = -(-int(n) // BUCKET)
-    start, segs = kern.cell_lists(u0 / BUCKET, v0 / BUCKET, u1 / BUCKET, v1 / BUCKET, side, side)
-    return _Contours(u0, v0, u1, v1, start, segs, p0, p1)
+    cells = -(-int(n) // BUCKET)
+    start, segs = kern.cell_lists(u0 / BUCKET, v0 / BUCKET, u1 / BUCKET, v1 / BUCKET, cells, cells)
+    return _Contours(u0, v0, u1, v1, start, segs, p0, p1, faces, first)
+
+
+def _hidden_segments(lines: _Contours, hidden: Bool[np.ndarray, " faces"]) -> Bool[np.ndarray, " m"]:
+    """Segments that the eye cannot see, given faces known to be wholly hidden by a
+    surface in front of them (decided by a ray or a pixel centre, no contour crossing
+    them): an edge of such a face is hidden with it (but at points where that surface's
+    own outline meets it, itself a segment). A contour edge of a closed surface is hidden
+    when its face turned to the eye is (the other one, turned away, hides nothing from an
+    eye outside); any other edge when every face it bounds is; crossing curves, the
+    border and non-manifold edges are always kept."""
+    f0, f1 = lines.faces[:, 0], lines.faces[:, 1]
+    h0 = (f0 >= 0) & hidden[np.maximum(f0, 0)]
+    h1 = (f1 >= 0) & hidden[np.maximum(f1, 0)]
+    return h0 & (lines.first_decides | h1)
 
 
 def _clip_near(view: _View, p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -441,17 +473,20 @@ def _clip_near(view: _View, p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, .
 def _classify(
     view: _View,
     lines: _Contours,
+    alive: np.ndarray,
     tri: Float[np.ndarray, "n 3 3"],
     normal: Float[np.ndarray, "n 3"],
     offset: Float[np.ndarray, " n"],
     image: int = 0,
     threads: int = 1,
+    min_size: float = -1.0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Per triangle (in the plane n . x = offset): whether a contour segment that does not
-    lie wholly beyond that plane crosses its projected interior, or it reaches behind the
+    """Per triangle (in the plane n . x = offset): whether a contour segment (of those
+    ``alive``, uint8 per segment) that does not lie wholly beyond that plane crosses its projected interior, or it reaches behind the
     eye; whether it lies wholly outside the image; its longest projected edge in cells;
     and, for an ``image`` of that many pixels a side, whether it holds one of its pixel
-    centres (`_converged_numba.classify`, on ``threads`` threads: it holds no GIL)."""
+    centres (`_converged_numba.classify`, on ``threads`` threads: it holds no GIL).
+    Triangles no longer than ``min_size`` cells are not tested for crossings."""
     from . import _converged_numba as kern
 
     n = len(tri)
@@ -461,12 +496,12 @@ def _classify(
     fixed = (
         view.target, view.depth, view.right, view.up, view.forward,
         GRID / (2.0 * view.half), _NEAR, GRID, BUCKET,
-        lines.start, lines.segs, lines.u0, lines.v0, lines.u1, lines.v1, lines.p0, lines.p1,
+        lines.start, lines.segs, lines.u0, lines.v0, lines.u1, lines.v1, lines.p0, lines.p1, alive,
     )  # fmt: skip
 
     def run(a: int, b: int) -> None:
         kern.classify(
-            tri[a:b], *fixed, normal[a:b], offset[a:b], image / GRID,
+            tri[a:b], *fixed, normal[a:b], offset[a:b], image / GRID, min_size,
             flag[a:b], outside[a:b], size[a:b], centre[a:b],
         )  # fmt: skip
 
@@ -549,7 +584,12 @@ def converged_angles(
     without a ray, each face that no contour crosses and that shows a pixel or holds a
     pixel centre, and they are the values of faces that coincide with others."""
     view = _View.of(mesh, camera)
-    omega = np.where(geo.live, _solid_angles(geo.tri, view.eye), 0.0)
+    side = geo.normal @ view.eye - geo.offset  # > 0: the eye sees the front
+    # faces of closed surfaces turned away: hidden, whatever crosses them
+    away = geo.sealed * side < 0
+    look = geo.live & ~away
+    omega = np.zeros(mesh.num_faces)
+    omega[look] = _solid_angles(geo.tri[look], view.eye)
     fine = np.zeros(mesh.num_faces)
     coarse = np.zeros(mesh.num_faces)
     # faces that coincide with others: the item buffer's own values where it resolves
@@ -563,32 +603,79 @@ def converged_angles(
         t = np.flatnonzero(tied)
         fine[t], step = _tied_values(image[0][t], image[1][t])
         coarse[t] = fine[t] - step
-    # faces of closed surfaces turned away: hidden, whatever crosses them
-    away = geo.sealed * (geo.normal @ view.eye - geo.offset) < 0
-    live = np.flatnonzero(geo.live & (omega > 0) & ~away & ~tied)
-    lines = _contours(geo, view)
-    flag, outside, _, holds = _classify(
-        view,
-        lines,
-        geo.tri[live],
-        geo.normal[live],
-        geo.offset[live],
-        0 if image is None else camera.resolution,
-        threads,
+    live = np.flatnonzero(look & (omega > 0) & ~tied)
+    lines = _contours(geo, view, side)
+    pixels = 0 if image is None else camera.resolution
+    cand, alive, rays = _whole_faces(
+        scene, view, geo, lines, live, omega, image, pixels, threads, fine
     )
-    flag |= geo.tied[live]
-    plain = live[~outside & ~flag]
-    if image is not None:  # a face that no contour crosses is seen wholly or not at all
-        shown = image[1][plain] > 0
-        known = shown | holds[~outside & ~flag]
-        fine[plain[known]] = omega[plain[known]] * shown[known]
-        coarse[plain[known]] = fine[plain[known]]
-        plain = plain[~known]
-    fine[plain] = omega[plain] * _visible(scene, view, geo.centroid[plain], plain, threads)
-    coarse[plain] = fine[plain]
-    rays = len(plain)
-    cand = live[~outside & flag]
-    face, tri, level = cand, geo.tri[cand], 0
+    coarse[live] = fine[live]  # faces seen wholly or not at all: one value at every level
+    rays += _subdivide(scene, view, geo, lines, alive, cand, threads, fine, coarse)
+    return Converged(fine, fine - coarse, len(cand), rays)
+
+
+def _whole_faces(
+    scene,
+    view: _View,
+    geo: Geometry,
+    lines: _Contours,
+    faces: Int[np.ndarray, " n"],
+    omega: Float[np.ndarray, " faces"],
+    image: tuple[np.ndarray, np.ndarray] | None,
+    pixels: int,
+    threads: int,
+    out: Float[np.ndarray, " faces"],
+) -> tuple[Int[np.ndarray, " c"], np.ndarray, int]:
+    """Decide the ``faces`` that no contour segment crosses, seen wholly or not at all
+    (``out[f]`` = ``omega[f]`` or 0): by the item buffer (a pixel shows the face, or a
+    pixel centre inside it shows another) or else a ray at the centroid. Segments that
+    those found hidden show to be hidden (`_hidden_segments`) are then dropped and the
+    crossed faces tested again, `_PRUNE_ROUNDS` times at most. Returns the faces still
+    crossed, the segments still alive (uint8) and the rays cast."""
+    alive = np.ones(len(lines.u0), np.uint8)
+    hidden = np.zeros(len(geo.tri), bool)
+    rays = 0
+    for _ in range(_PRUNE_ROUNDS + 1):
+        flag, outside, _, holds = _classify(
+            view, lines, alive, geo.tri[faces], geo.normal[faces], geo.offset[faces],
+            pixels, threads,
+        )  # fmt: skip
+        flag |= geo.tied[faces]
+        plain = ~outside & ~flag
+        whole = faces[plain]
+        seen = np.zeros(len(whole), bool)
+        ask = np.ones(len(whole), bool)
+        if image is not None:
+            seen = image[1][whole] > 0
+            ask = ~seen & ~holds[plain]
+        seen[ask] = _visible(scene, view, geo.centroid[whole[ask]], whole[ask], threads)
+        rays += int(ask.sum())
+        out[whole] = omega[whole] * seen
+        hidden[whole[~seen]] = True
+        faces = faces[~outside & flag]
+        dead = _hidden_segments(lines, hidden) & (alive > 0)
+        if not dead.any() or not len(faces):
+            break
+        alive[dead] = 0
+    return faces, alive, rays
+
+
+def _subdivide(
+    scene,
+    view: _View,
+    geo: Geometry,
+    lines: _Contours,
+    alive: np.ndarray,
+    face: Int[np.ndarray, " c"],
+    threads: int,
+    fine: Float[np.ndarray, " faces"],
+    coarse: Float[np.ndarray, " faces"],
+) -> int:
+    """Add to ``fine`` the visible solid angles of the crossed faces ``face``, cut by
+    midpoint subdivision wherever an ``alive`` segment crosses a piece longer than
+    `PIECE` cells, each leaf seen by its centroid's ray, and to ``coarse`` the same one
+    level coarser (module docstring); returns the rays cast."""
+    tri, level, rays = geo.tri[face], 0, 0
     while len(face):
         kids = _split(tri).reshape(-1, 3, 3)
         kf = np.repeat(face, 4)
@@ -597,8 +684,9 @@ def converged_angles(
         om = _solid_angles(kids, view.eye)
         level += 1
         split, _, size, _ = _classify(
-            view, lines, kids, geo.normal[kf], geo.offset[kf], threads=threads
-        )
+            view, lines, alive, kids, geo.normal[kf], geo.offset[kf], threads=threads,
+            min_size=PIECE,
+        )  # fmt: skip
         split |= geo.tied[kf] & (level < TIED_LEVELS)
         # a piece is cut again while its longest edge exceeds `PIECE` cells: a sliver is
         # cut as long as it is long, however small its area
@@ -613,4 +701,4 @@ def converged_angles(
         parent = om.reshape(-1, 4).sum(axis=1) * seen.reshape(-1, 4)[:, 3]
         np.add.at(coarse, face[last], parent[last])
         face, tri = kf[split], kids[split]
-    return Converged(fine, fine - coarse, len(cand), rays)
+    return rays

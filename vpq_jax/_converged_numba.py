@@ -156,9 +156,11 @@ def classify(
     sv1,
     p0,
     p1,
+    alive,
     normal,
     offset,
     img_scale,
+    min_size,
     flag,
     outside,
     size,
@@ -168,12 +170,13 @@ def classify(
     mask cells (u right, v down; ``scale`` cells per unit of the image plane at depth 1,
     one cell of margin, the image spanning [1, grid + 1]; `cell_lists` buckets the
     segments by ``bucket`` x ``bucket`` cells); ``flag[k]`` = 1 if a corner is
-    within ``near`` of the eye plane or behind it, or a contour segment not wholly beyond
-    its plane (``normal[k]``, ``offset[k]``) crosses its interior (`_crosses`);
+    within ``near`` of the eye plane or behind it, or a contour segment (``alive``) not
+    wholly beyond its plane (``normal[k]``, ``offset[k]``) crosses its interior (`_crosses`);
     ``outside[k]`` = 1 if it lies wholly outside the image; ``size[k]`` its longest
     projected edge in cells (inf if it reaches behind the eye); and, if ``img_scale`` > 0,
     ``centre[k]`` = 1 if it holds a pixel centre of the image with ``img_scale`` pixels per
-    cell."""
+    cell. A triangle of ``size`` <= ``min_size`` is not tested for crossings (flag 0): a
+    piece that small is cut no further, crossed or not."""
     cols = (grid + 2 + bucket - 1) // bucket  # buckets of bucket x bucket cells
     rows = (len(start) - 1) // cols
     uu = np.empty(3)
@@ -211,7 +214,7 @@ def classify(
         lbc = np.hypot(cx - bx, cy - by)
         lca = np.hypot(ax - cx, ay - cy)
         size[k] = max(lab, lbc, lca)
-        if twice == 0.0 or not np.isfinite(twice):
+        if twice == 0.0 or not np.isfinite(twice) or size[k] <= min_size:
             continue
         s = 1.0 if twice > 0 else -1.0
         n_t = normal[k, 0] * target[0] + normal[k, 1] * target[1] + normal[k, 2] * target[2]
@@ -231,6 +234,8 @@ def classify(
                     if stamp[g] == k:  # a segment through several cells: tested once
                         continue
                     stamp[g] = k
+                    if not alive[g]:
+                        continue
                     if max(su0[g], su1[g]) <= umin or min(su0[g], su1[g]) >= umax:
                         continue
                     if max(sv0[g], sv1[g]) <= vmin or min(sv0[g], sv1[g]) >= vmax:

@@ -177,17 +177,70 @@ class Rays:
         return self._columns((-bb - root) / (2.0 * a), (-bb + root) / (2.0 * a))
 
 
+class _Pool:
+    """One long-lived pool of worker threads for `run_all` (starting threads for every
+    call cost ~4 ms a view), grown on demand, dropped in a forked child (its threads do
+    not exist there)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._pool: ThreadPoolExecutor | None = None
+        self._size = 0
+        self._mine = threading.local()  # set in the pool's own threads
+        os.register_at_fork(after_in_child=self._forget)
+
+    def _forget(self) -> None:
+        self._lock = threading.Lock()
+        self._pool, self._size = None, 0
+
+    def _mark(self) -> None:
+        self._mine.worker = True
+
+    def inside(self) -> bool:
+        """Whether this thread is one of the pool's (work there runs inline: a worker
+        waiting on the pool could wait for itself)."""
+        return getattr(self._mine, "worker", False)
+
+    def get(self, threads: int) -> ThreadPoolExecutor:
+        with self._lock:
+            if self._pool is None or self._size < threads:
+                old = self._pool
+                self._pool = ThreadPoolExecutor(
+                    threads, thread_name_prefix="vpq-cast", initializer=self._mark
+                )
+                self._size = threads
+                if old is not None:
+                    old.shutdown(wait=False)
+            return self._pool
+
+
+_POOL = _Pool()
+
+
 def run_all(work: Callable[..., None], starts, threads: int, *rest) -> None:
     """``work(start, *others)`` for each start (and the matching items of ``rest``), on
-    up to ``threads`` threads (Embree and the numba kernels release the GIL); in this
-    thread when there is one thread or one start."""
+    up to ``threads`` threads of one long-lived pool (Embree and the numba kernels
+    release the GIL); in this thread when there is one thread or one start, or when this
+    thread is one of the pool's."""
     items = list(zip(starts, *rest, strict=True))
-    if threads <= 1 or len(items) <= 1:
+    if threads <= 1 or len(items) <= 1 or _POOL.inside():
         for item in items:
             work(*item)
-    else:
-        with ThreadPoolExecutor(min(threads, len(items))) as pool:
-            list(pool.map(lambda item: work(*item), items))
+    else:  # n tasks that take the items in turn: no more than n run at once
+        n = min(threads, len(items))
+        queue = iter(items)
+        lock = threading.Lock()
+
+        def drain() -> None:
+            while True:
+                with lock:
+                    item = next(queue, None)
+                if item is None:
+                    return
+                work(*item)
+
+        for f in [_POOL.get(n).submit(drain) for _ in range(n)]:
+            f.result()
 
 
 def altitudes(tri: Float[np.ndarray, "faces 3 3"]) -> Float[np.ndarray, "faces 3"]:

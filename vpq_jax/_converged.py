@@ -18,11 +18,14 @@ image's frustum):
   (`find_crossings`), or the image's border. A face whose projected interior no such
   segment crosses (segments wholly beyond the face's plane cannot hide it) is wholly
   visible or wholly hidden: the item buffer decides it if a pixel shows it or a pixel
-  centre lies inside it, else one ray at its centroid.
+  centre lies inside it, else one ray at its centroid. An edge of a face so found hidden
+  is hidden with it, and is then no contour (`_hidden_segments`): the faces it crossed are
+  tested again without it.
 * A face that a segment crosses is cut by midpoint subdivision, each piece again where a
   segment crosses it, down to pieces whose edges are at most `PIECE` cells of a `GRID`^2
-  image (a sliver is cut as long as it is long); each leaf is decided by a ray at its
-  centroid and weighs its own analytic solid angle.
+  image (a sliver is cut as long as it is long); each leaf is seen at its centroid, by a
+  ray (or, if no segment crosses it, at a pixel centre of the item buffer inside it), and
+  weighs its own analytic solid angle.
 * The faces of a closed surface (each edge shared by two of its faces in opposite
   directions) that turn their outer side away from an eye outside every solid are hidden,
   with no ray: a ray reaching one leaves the solid there, so it entered it before.
@@ -31,14 +34,16 @@ image's frustum):
   the item buffer's values, smaller ones are cut into 4^`TIED_LEVELS` pieces at least.
 
 Each face's ``step`` is its change at its last level of subdivision (the value of the
-level above: a group of four leaves counts as their parent, seen by the middle child's
-ray, which is the parent's centroid), the basis of `vpq_jax._sweep`'s error estimates.
-A visibility ray sees its point when the first face it meets is the point's own, or none
-(it grazed an edge), or one more than `tol.grazing` radii beyond the point; another face
-at the point's own depth takes the ray, as in the item buffer. What is left out: a
-contour cutting only a corner of a piece smaller than `PIECE` is not followed further,
-and the error estimate misses the sum of the finest pieces' errors along a contour that
-runs parallel to the subdivision (tests/test_converged.py, a strict xfail).
+level above: a group of four leaves counts as their parent, seen as the middle child is,
+at the parent's centroid or a pixel centre inside the middle child), the basis of
+`vpq_jax._sweep`'s error estimates. A visibility ray sees its point when the first face
+it meets is the point's own, or none (it grazed an edge), or one more than `tol.grazing`
+radii beyond the point; another face at the point's own depth takes the ray, as in the
+item buffer (whose pixel sees a point of a face when it shows that face, or nothing).
+What is left out: a contour cutting only a corner of a piece smaller than `PIECE` is not
+followed further, and the error estimate misses the sum of the finest pieces' errors
+along a contour that runs parallel to the subdivision (tests/test_converged.py, a strict
+xfail).
 """
 
 from __future__ import annotations
@@ -114,6 +119,7 @@ class Geometry:
         # a boundary edge's one face (-1 for a non-manifold edge)
         self.fixed_face = np.where(count[count != 2] == 1, face[other], -1)
         grp = np.cumsum(np.r_[True, key[1:] != key[:-1]]) - 1  # each record's edge
+        self.oriented = up[two] != up[two + 1]  # per pair: the two wind it oppositely
         self.sealed = self._sealed(mesh, two, up, face, grp, count)
 
     def _sealed(self, mesh: Mesh, two, up, face, grp, count) -> Int[np.ndarray, " faces"]:
@@ -128,7 +134,7 @@ class Geometry:
 
         n = mesh.num_faces
         good = np.zeros(len(count), bool)
-        good[count == 2] = up[two] != up[two + 1]
+        good[count == 2] = self.oriented
         per_face = np.zeros(n, np.int64)
         np.add.at(per_face, face, good[grp])
         f, g = self.pair[:, 0], self.pair[:, 1]
@@ -402,6 +408,9 @@ class _Contours:
     # whether the first one alone decides if the segment can be seen (`_hidden_segments`)
     faces: np.ndarray
     first_decides: np.ndarray
+    table: np.ndarray  # `_converged_numba.bucket_table` of the buckets
+    # per pair of `Geometry.pair`: no contour (two faces turned the same way, wound alike)
+    smooth: np.ndarray
 
 
 def _contours(geo: Geometry, view: _View, side: Float[np.ndarray, " faces"]) -> _Contours:
@@ -437,10 +446,14 @@ def _contours(geo: Geometry, view: _View, side: Float[np.ndarray, " faces"]) -> 
     )
     cells = -(-int(n) // BUCKET)
     start, segs = kern.cell_lists(u0 / BUCKET, v0 / BUCKET, u1 / BUCKET, v1 / BUCKET, cells, cells)
-    return _Contours(u0, v0, u1, v1, start, segs, p0, p1, faces, first)
+    table = kern.bucket_table(start, cells)
+    smooth = ~flips & geo.oriented
+    return _Contours(u0, v0, u1, v1, start, segs, p0, p1, faces, first, table, smooth)
 
 
-def _hidden_segments(lines: _Contours, hidden: Bool[np.ndarray, " faces"]) -> Bool[np.ndarray, " m"]:
+def _hidden_segments(
+    lines: _Contours, hidden: Bool[np.ndarray, " faces"]
+) -> Bool[np.ndarray, " m"]:
     """Segments that the eye cannot see, given faces known to be wholly hidden by a
     surface in front of them (decided by a ray or a pixel centre, no contour crossing
     them): an edge of such a face is hidden with it (but at points where that surface's
@@ -474,69 +487,78 @@ def _classify(
     view: _View,
     lines: _Contours,
     alive: np.ndarray,
-    tri: Float[np.ndarray, "n 3 3"],
-    normal: Float[np.ndarray, "n 3"],
-    offset: Float[np.ndarray, " n"],
+    tri: Float[np.ndarray, "t 3 3"],
+    which: Int[np.ndarray, " n"],
+    owner: Int[np.ndarray, " n"],
+    geo: Geometry,
+    shown: Bool[np.ndarray, " faces"] | None = None,
     image: int = 0,
     threads: int = 1,
     min_size: float = -1.0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Per triangle (in the plane n . x = offset): whether a contour segment (of those
-    ``alive``, uint8 per segment) that does not lie wholly beyond that plane crosses its projected interior, or it reaches behind the
-    eye; whether it lies wholly outside the image; its longest projected edge in cells;
-    and, for an ``image`` of that many pixels a side, whether it holds one of its pixel
-    centres (`_converged_numba.classify`, on ``threads`` threads: it holds no GIL).
+    """Per triangle ``tri[which[k]]``, a piece of face ``owner[k]``: whether a contour
+    segment (of those ``alive``, uint8 per segment) that does not lie wholly beyond the
+    face's plane crosses its projected interior, or it reaches behind the eye; whether
+    it lies wholly outside the image; its longest projected edge in cells; and, for an
+    ``image`` of that many pixels a side, the flat index of one of its pixel centres that
+    it holds, or -1 (asked only of triangles that no segment crosses and whose face is not
+    ``shown``) (`_converged_numba.classify`, on ``threads`` threads: it holds no GIL).
     Triangles no longer than ``min_size`` cells are not tested for crossings."""
     from . import _converged_numba as kern
 
-    n = len(tri)
-    tri, normal, offset = (np.ascontiguousarray(x) for x in (tri, normal, offset))
-    flag, outside, centre = (np.zeros(n, np.uint8) for _ in range(3))
+    n = len(which)
+    flag, outside = np.zeros(n, np.uint8), np.zeros(n, np.uint8)
+    centre = np.zeros(n, np.int64)
     size = np.zeros(n)
+    shown = np.zeros(0, bool) if shown is None else shown
     fixed = (
         view.target, view.depth, view.right, view.up, view.forward,
         GRID / (2.0 * view.half), _NEAR, GRID, BUCKET,
-        lines.start, lines.segs, lines.u0, lines.v0, lines.u1, lines.v1, lines.p0, lines.p1, alive,
+        lines.start, lines.segs, lines.table, lines.u0, lines.v0, lines.u1, lines.v1,
+        lines.p0, lines.p1, alive, geo.normal, geo.offset, shown, image / GRID, min_size,
     )  # fmt: skip
 
     def run(a: int, b: int) -> None:
         kern.classify(
-            tri[a:b], *fixed, normal[a:b], offset[a:b], image / GRID, min_size,
-            flag[a:b], outside[a:b], size[a:b], centre[a:b],
-        )  # fmt: skip
+            tri, which[a:b], owner[a:b], *fixed, flag[a:b], outside[a:b], size[a:b], centre[a:b]
+        )
 
     bounds = np.linspace(0, n, max(1, min(threads, n // 4096)) + 1).astype(int)
     run_all(run, bounds[:-1], len(bounds) - 1, bounds[1:])
-    return flag > 0, outside > 0, size, centre > 0
+    return flag > 0, outside > 0, size, centre - 1
 
 
 def _visible(
-    scene, view: _View, points: Float[np.ndarray, "n 3"], faces: Int[np.ndarray, " n"], threads: int
+    scene,
+    view: _View,
+    tri: Float[np.ndarray, "t 3 3"],
+    which: Int[np.ndarray, " n"],
+    faces: Int[np.ndarray, " n"],
+    threads: int,
 ) -> Bool[np.ndarray, " n"]:
-    """Whether the eye sees each point (on face ``faces[k]``) within the image's frustum:
-    the ray from the eye meets its own face first (or nothing: it grazed an edge)."""
+    """Whether the eye sees the centroid of each triangle ``tri[which[k]]`` (on face
+    ``faces[k]``) within the image's frustum: the ray from the eye meets its own face
+    first (or nothing: it grazed an edge)."""
+    from . import _converged_numba as kern
+
     vis = np.zeros(len(faces), bool)
     step = min(TILE_RAYS, max(4096, -(-len(faces) // max(threads, 1))))
     starts = range(0, len(faces), step)
 
     def run(a: int) -> None:
         b = min(len(faces), a + step)
-        cam = view.relative(points[a:b])  # p - e in the camera's basis
-        dist = np.sqrt(np.einsum("nd,nd->n", cam, cam))
-        unit = cam @ np.stack([view.right, view.up, view.forward])  # world frame
-        unit /= dist[:, None]
-        # from the point back to where the rays start (no large terms for a far eye)
-        length = dist - view.skip
-        org = points[a:b] - length[:, None] * unit
-        res = scene.run(org.astype(np.float32), unit.astype(np.float32), output=1)
+        org, d = np.empty((b - a, 3), np.float32), np.empty((b - a, 3), np.float32)
+        length, inside = np.empty(b - a), np.empty(b - a, bool)
+        kern.rays_to(
+            tri, which[a:b], view.target, view.depth, view.right, view.up, view.forward,
+            view.skip, view.half, view.fits, _NEAR, org, d, length, inside,
+        )  # fmt: skip
+        res = scene.run(org, d, output=1)
         prim, far = res["primID"], res["tfar"]
         # another face at the point's own depth (lying on it) takes the ray, as in the
         # item buffer: only a hit of the face itself, or none, or beyond it, sees it
         seen = (prim == faces[a:b]) | (prim < 0) | (far > length + tol.grazing)
-        if not view.fits:  # the image may not hold every point: its frustum
-            lim = view.half * cam[:, 2]
-            seen &= (cam[:, 2] > _NEAR) & (np.abs(cam[:, 0]) <= lim) & (np.abs(cam[:, 1]) <= lim)
-        vis[a:b] = seen
+        vis[a:b] = seen & inside
 
     run_all(run, starts, threads)
     return vis
@@ -576,13 +598,14 @@ def converged_angles(
     mesh: Mesh,
     camera: Camera,
     threads: int,
-    image: tuple[np.ndarray, np.ndarray] | None = None,
+    image: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> Converged:
     """Visible solid angles of every face from ``camera`` (module docstring). ``scene``:
     the committed Embree scene of ``mesh`` in the bounding-sphere frame; ``image``: the
-    per-face pixel sums and counts of ``camera``'s item buffer, if cast. They decide,
-    without a ray, each face that no contour crosses and that shows a pixel or holds a
-    pixel centre, and they are the values of faces that coincide with others."""
+    per-face pixel sums and counts of ``camera``'s item buffer and the buffer itself, if
+    cast. They decide, without a ray, each face that no contour crosses and that shows a
+    pixel or holds a pixel centre, and each piece of a crossed face that holds a pixel
+    centre, and they are the values of faces that coincide with others."""
     view = _View.of(mesh, camera)
     side = geo.normal @ view.eye - geo.offset  # > 0: the eye sees the front
     # faces of closed surfaces turned away: hidden, whatever crosses them
@@ -610,7 +633,10 @@ def converged_angles(
         scene, view, geo, lines, live, omega, image, pixels, threads, fine
     )
     coarse[live] = fine[live]  # faces seen wholly or not at all: one value at every level
-    rays += _subdivide(scene, view, geo, lines, alive, cand, threads, fine, coarse)
+    rays += _subdivide(
+        scene, view, geo, lines, alive, cand, threads, fine, coarse,
+        None if image is None else image[2],
+    )  # fmt: skip
     return Converged(fine, fine - coarse, len(cand), rays)
 
 
@@ -621,43 +647,86 @@ def _whole_faces(
     lines: _Contours,
     faces: Int[np.ndarray, " n"],
     omega: Float[np.ndarray, " faces"],
-    image: tuple[np.ndarray, np.ndarray] | None,
+    image: tuple[np.ndarray, ...] | None,
     pixels: int,
     threads: int,
     out: Float[np.ndarray, " faces"],
 ) -> tuple[Int[np.ndarray, " c"], np.ndarray, int]:
     """Decide the ``faces`` that no contour segment crosses, seen wholly or not at all
-    (``out[f]`` = ``omega[f]`` or 0): by the item buffer (a pixel shows the face, or a
-    pixel centre inside it shows another) or else a ray at the centroid. Segments that
-    those found hidden show to be hidden (`_hidden_segments`) are then dropped and the
-    crossed faces tested again, `_PRUNE_ROUNDS` times at most. Returns the faces still
-    crossed, the segments still alive (uint8) and the rays cast."""
+    (``out[f]`` = ``omega[f]`` or 0), by `_decide_whole`. Segments that those found
+    hidden show to be hidden (`_hidden_segments`) are then dropped and the crossed faces
+    tested again, `_PRUNE_ROUNDS` times at most. Returns the faces still crossed, the
+    segments still alive (uint8) and the rays cast."""
     alive = np.ones(len(lines.u0), np.uint8)
-    hidden = np.zeros(len(geo.tri), bool)
+    state = np.zeros(len(geo.tri), np.int8)  # +1 seen wholly, -1 hidden wholly, 0 not known
+    shown = None if image is None else image[1] > 0
     rays = 0
     for _ in range(_PRUNE_ROUNDS + 1):
-        flag, outside, _, holds = _classify(
-            view, lines, alive, geo.tri[faces], geo.normal[faces], geo.offset[faces],
-            pixels, threads,
-        )  # fmt: skip
+        flag, outside, _, centre = _classify(
+            view, lines, alive, geo.tri, faces, faces, geo, shown, pixels, threads
+        )
         flag |= geo.tied[faces]
         plain = ~outside & ~flag
+        rays += _decide_whole(
+            scene, view, geo, lines, faces[plain], centre[plain], shown, state, threads
+        )
         whole = faces[plain]
-        seen = np.zeros(len(whole), bool)
-        ask = np.ones(len(whole), bool)
-        if image is not None:
-            seen = image[1][whole] > 0
-            ask = ~seen & ~holds[plain]
-        seen[ask] = _visible(scene, view, geo.centroid[whole[ask]], whole[ask], threads)
-        rays += int(ask.sum())
-        out[whole] = omega[whole] * seen
-        hidden[whole[~seen]] = True
+        out[whole] = omega[whole] * (state[whole] > 0)
         faces = faces[~outside & flag]
-        dead = _hidden_segments(lines, hidden) & (alive > 0)
+        dead = _hidden_segments(lines, state < 0) & (alive > 0)
         if not dead.any() or not len(faces):
             break
         alive[dead] = 0
     return faces, alive, rays
+
+
+def _decide_whole(
+    scene,
+    view: _View,
+    geo: Geometry,
+    lines: _Contours,
+    new: Int[np.ndarray, " n"],
+    centre: Int[np.ndarray, " n"],
+    shown: Bool[np.ndarray, " faces"] | None,
+    state: Int[np.ndarray, " faces"],
+    threads: int,
+) -> int:
+    """Set ``state`` (+1 seen, -1 hidden) of the faces ``new`` that no contour crosses
+    (``centre``: a pixel centre each holds, or -1); returns the rays cast. Each one is
+    seen wholly or not at all, and so is each group of such faces joined by edges that are
+    no contour (``lines.smooth``): visibility changes
+    only across a contour. A group takes the word of the item buffer, where a pixel shows
+    one of its faces (seen) or a pixel centre inside one shows another face (hidden), else
+    of one ray at a member's centroid; a group where the item buffer says both (rounding
+    at a contour it does not resolve) is decided face by face."""
+    from . import _converged_numba as kern
+
+    n = len(geo.tri)
+    word = state.copy()  # what is known of each face: earlier decisions, the item buffer
+    if shown is not None:
+        word[new[centre >= 0]] = -1
+        word[new[shown[new]]] = 1
+    known = state != 0
+    known[new] = True
+    a, b = geo.pair[:, 0], geo.pair[:, 1]
+    join = lines.smooth & known[a] & known[b]
+    group = kern.groups(a[join], b[join], n)
+    says_seen = np.bincount(group, weights=word > 0, minlength=n) > 0
+    says_hidden = np.bincount(group, weights=word < 0, minlength=n) > 0
+    g = group[new]
+    split = says_seen[g] & says_hidden[g]
+    decided = np.where(says_seen[g], 1, np.where(says_hidden[g], -1, 0)).astype(np.int8)
+    decided[split] = word[new[split]]
+    state[new] = decided
+    alone = new[split & (decided == 0)]  # a ray each
+    free = new[~split & (decided == 0)]  # a ray a group
+    _, first = np.unique(group[free], return_index=True)
+    asked = np.concatenate([alone, free[first]])
+    state[asked] = np.where(_visible(scene, view, geo.tri, asked, asked, threads), 1, -1)
+    by_group = np.zeros(n, np.int8)
+    by_group[group[free[first]]] = state[free[first]]
+    state[free] = by_group[group[free]]
+    return len(asked)
 
 
 def _subdivide(
@@ -670,31 +739,47 @@ def _subdivide(
     threads: int,
     fine: Float[np.ndarray, " faces"],
     coarse: Float[np.ndarray, " faces"],
+    ids: Int[np.ndarray, "r r"] | None = None,
 ) -> int:
     """Add to ``fine`` the visible solid angles of the crossed faces ``face``, cut by
     midpoint subdivision wherever an ``alive`` segment crosses a piece longer than
-    `PIECE` cells, each leaf seen by its centroid's ray, and to ``coarse`` the same one
-    level coarser (module docstring); returns the rays cast."""
+    `PIECE` cells, and to ``coarse`` the same one level coarser (module docstring);
+    returns the rays cast. Each leaf is seen at one point: its centroid, by a ray, or if
+    no segment crosses it a pixel centre of the item buffer ``ids`` that it holds (the
+    pixel shows its face or nothing)."""
     tri, level, rays = geo.tri[face], 0, 0
+    pixels = 0 if ids is None else len(ids)
+    flat = None if ids is None else ids.reshape(-1)
     while len(face):
         kids = _split(tri).reshape(-1, 3, 3)
         kf = np.repeat(face, 4)
-        seen = _visible(scene, view, kids.mean(axis=1), kf, threads)
-        rays += len(kf)
-        om = _solid_angles(kids, view.eye)
         level += 1
-        split, _, size, _ = _classify(
-            view, lines, alive, kids, geo.normal[kf], geo.offset[kf], threads=threads,
-            min_size=PIECE,
+        split, _, size, centre = _classify(
+            view, lines, alive, kids, np.arange(len(kf)), kf, geo,
+            np.zeros(len(geo.tri), bool), pixels, threads, min_size=PIECE,
         )  # fmt: skip
         split |= geo.tied[kf] & (level < TIED_LEVELS)
         # a piece is cut again while its longest edge exceeds `PIECE` cells: a sliver is
         # cut as long as it is long, however small its area
         split &= (size > PIECE) & (level < MAX_LEVEL)
         leaf = ~split
+        seen = np.zeros(len(kf), bool)
+        # a leaf longer than `PIECE` no segment crosses: seen wholly or not at all, so a
+        # pixel centre in it will do; a smaller one is seen at its centroid (along a
+        # contour, the centroids' errors cancel where other points' would add up); and
+        # of coinciding faces the item buffer's pixels speak only for the one it chose
+        held = leaf & (centre >= 0) & (size > PIECE) & ~geo.tied[kf]
+        if flat is not None:
+            shows = flat[centre[held]]
+            seen[held] = (shows == kf[held]) | (shows < 0)
+        ask = np.flatnonzero(leaf & ~held)
+        seen[ask] = _visible(scene, view, kids, ask, kf[ask], threads)
+        rays += len(ask)
+        om = _solid_angles(kids, view.eye)
         np.add.at(fine, kf[leaf], om[leaf] * seen[leaf])
         # the estimate one level coarser: a group none of whose children is cut further
-        # counts as its parent, seen as its middle child's centroid (the parent's)
+        # counts as its parent, seen as its middle child is (at the parent's centroid, or
+        # at a pixel centre that the middle child holds)
         last = ~split.reshape(-1, 4).any(axis=1)
         keep = leaf & ~np.repeat(last, 4)
         np.add.at(coarse, kf[keep], om[keep] * seen[keep])

@@ -7,6 +7,10 @@ import numba as nb
 import numpy as np
 
 EPS = 1e-6  # cells: a segment closer than this to a triangle's boundary only touches it
+# pixels: a pixel centre this close to an edge (where a ray may meet the face across it:
+# Embree's float32, re-decided in float64 within `tol.grazing`, ~3e-3 pixels at 512^2)
+# does not stand for the triangle
+HOLD_MARGIN = 0.01
 
 
 @nb.njit(cache=True, nogil=True, inline="always")
@@ -137,8 +141,24 @@ def _crosses(ax, ay, bx, by, cx, cy, s, lab, lbc, lca, px, py, qx, qy, lpq):
 
 
 @nb.njit(cache=True, nogil=True)
+def bucket_table(start, cols):
+    """Summed-area table of the segment entries per bucket (`cell_lists` with ``cols``
+    buckets a row): table[r, c] = entries in buckets [0, r) x [0, c)."""
+    rows = (len(start) - 1) // cols
+    table = np.zeros((rows + 1, cols + 1), np.int64)
+    for r in range(rows):
+        run = 0
+        for c in range(cols):
+            run += start[r * cols + c + 1] - start[r * cols + c]
+            table[r + 1, c + 1] = table[r, c + 1] + run
+    return table
+
+
+@nb.njit(cache=True, nogil=True)
 def classify(
     tri,
+    which,
+    owner,
     target,
     depth,
     right,
@@ -150,6 +170,7 @@ def classify(
     bucket,
     start,
     segs,
+    table,
     su0,
     sv0,
     su1,
@@ -159,6 +180,7 @@ def classify(
     alive,
     normal,
     offset,
+    shown,
     img_scale,
     min_size,
     flag,
@@ -166,32 +188,41 @@ def classify(
     size,
     centre,
 ):
-    """For each triangle ``tri[k]`` (3 corners, bounding-sphere frame): project it into
-    mask cells (u right, v down; ``scale`` cells per unit of the image plane at depth 1,
-    one cell of margin, the image spanning [1, grid + 1]; `cell_lists` buckets the
-    segments by ``bucket`` x ``bucket`` cells); ``flag[k]`` = 1 if a corner is
-    within ``near`` of the eye plane or behind it, or a contour segment (``alive``) not
-    wholly beyond its plane (``normal[k]``, ``offset[k]``) crosses its interior (`_crosses`);
+    """For each triangle ``tri[which[k]]`` (3 corners, bounding-sphere frame, a piece of
+    face ``owner[k]``): project it into mask cells (u right, v down; ``scale`` cells per
+    unit of the image plane at depth 1, one cell of margin, the image spanning
+    [1, grid + 1]; `cell_lists` buckets the segments by ``bucket`` x ``bucket`` cells,
+    ``table`` is their `bucket_table`); ``flag[k]`` = 1 if a corner is within ``near`` of
+    the eye plane or behind it, or a contour segment (``alive``) not wholly beyond the
+    face's plane (``normal``, ``offset`` by face) crosses its interior (`_crosses`);
     ``outside[k]`` = 1 if it lies wholly outside the image; ``size[k]`` its longest
     projected edge in cells (inf if it reaches behind the eye); and, if ``img_scale`` > 0,
-    ``centre[k]`` = 1 if it holds a pixel centre of the image with ``img_scale`` pixels per
-    cell. A triangle of ``size`` <= ``min_size`` is not tested for crossings (flag 0): a
-    piece that small is cut no further, crossed or not."""
+    ``centre[k]`` = 1 + the flat index of a pixel centre of the image (``img_scale`` pixels
+    per cell) that it holds, else 0 (not asked for a triangle that a segment crosses, or
+    whose face the image ``shown``, by face, already shows). A triangle of ``size`` <=
+    ``min_size`` is not tested for crossings (flag 0: a piece that small is cut no
+    further, crossed or not), nor for pixel centres."""
     cols = (grid + 2 + bucket - 1) // bucket  # buckets of bucket x bucket cells
     rows = (len(start) - 1) // cols
     uu = np.empty(3)
     vv = np.empty(3)
-    stamp = np.full(len(su0), -1, np.int64)
-    slen = np.hypot(su1 - su0, sv1 - sv0)
-    for k in range(tri.shape[0]):
+    box = np.empty((len(segs), 4))  # per entry: its segment's u, v ranges
+    for j in range(len(segs)):
+        g = segs[j]
+        box[j, 0], box[j, 1] = min(su0[g], su1[g]), max(su0[g], su1[g])
+        box[j, 2], box[j, 3] = min(sv0[g], sv1[g]), max(sv0[g], sv1[g])
+    slen = np.sqrt((su1 - su0) ** 2 + (sv1 - sv0) ** 2)
+    for k in range(which.shape[0]):
+        t = which[k]
+        f = owner[k]
         flag[k] = 0
         outside[k] = 0
         centre[k] = 0
         behind = False
         for j in range(3):
-            x = tri[k, j, 0] - target[0]  # p - e = (p - t) + depth w: exact for a far eye
-            y = tri[k, j, 1] - target[1]
-            z = tri[k, j, 2] - target[2]
+            x = tri[t, j, 0] - target[0]  # p - e = (p - t) + depth w: exact for a far eye
+            y = tri[t, j, 1] - target[1]
+            z = tri[t, j, 2] - target[2]
             d = x * forward[0] + y * forward[1] + z * forward[2] + depth
             if d <= near:
                 behind = True
@@ -210,63 +241,28 @@ def classify(
             size[k] = 0.0
             continue
         twice = _side(ax, ay, bx, by, cx, cy)
-        lab = np.hypot(bx - ax, by - ay)
-        lbc = np.hypot(cx - bx, cy - by)
-        lca = np.hypot(ax - cx, ay - cy)
+        lab = np.sqrt((bx - ax) ** 2 + (by - ay) ** 2)
+        lbc = np.sqrt((cx - bx) ** 2 + (cy - by) ** 2)
+        lca = np.sqrt((ax - cx) ** 2 + (ay - cy) ** 2)
         size[k] = max(lab, lbc, lca)
-        if twice == 0.0 or not np.isfinite(twice) or size[k] <= min_size:
+        if twice == 0.0 or not np.isfinite(twice):
             continue
         s = 1.0 if twice > 0 else -1.0
-        n_t = normal[k, 0] * target[0] + normal[k, 1] * target[1] + normal[k, 2] * target[2]
-        n_w = normal[k, 0] * forward[0] + normal[k, 1] * forward[1] + normal[k, 2] * forward[2]
-        eye_side = n_t - depth * n_w - offset[k]  # N . e - offset, e = t - depth w
-        eye_side = 1.0 if eye_side > 0 else -1.0
         c0 = max(0, int(np.floor(umin / bucket)))
         c1 = min(cols - 1, int(np.floor(umax / bucket)))
         r0 = max(0, int(np.floor(vmin / bucket)))
         r1 = min(rows - 1, int(np.floor(vmax / bucket)))
         found = False
-        for r in range(r0, r1 + 1):
-            for c in range(c0, c1 + 1):
-                cell = r * cols + c
-                for j in range(start[cell], start[cell + 1]):
-                    g = segs[j]
-                    if stamp[g] == k:  # a segment through several cells: tested once
-                        continue
-                    stamp[g] = k
-                    if not alive[g]:
-                        continue
-                    if max(su0[g], su1[g]) <= umin or min(su0[g], su1[g]) >= umax:
-                        continue
-                    if max(sv0[g], sv1[g]) <= vmin or min(sv0[g], sv1[g]) >= vmax:
-                        continue
-                    if _behind_side(p0[g], p1[g], normal, offset, eye_side, k):
-                        continue
-                    if _crosses(
-                        ax,
-                        ay,
-                        bx,
-                        by,
-                        cx,
-                        cy,
-                        s,
-                        lab,
-                        lbc,
-                        lca,
-                        su0[g],
-                        sv0[g],
-                        su1[g],
-                        sv1[g],
-                        slen[g],
-                    ):
-                        found = True
-                        break
-                if found:
-                    break
-            if found:
-                break
+        if size[k] > min_size and (
+            table[r1 + 1, c1 + 1] - table[r0, c1 + 1] - table[r1 + 1, c0] + table[r0, c0] > 0
+        ):
+            found = _any_crossing(
+                k, f, ax, ay, bx, by, cx, cy, s, lab, lbc, lca, umin, umax, vmin, vmax,
+                r0, r1, c0, c1, cols, start, segs, box, su0, sv0, su1, sv1, slen, p0, p1,
+                alive, normal, offset, target, depth, forward,
+            )  # fmt: skip
         flag[k] = 1 if found else 0
-        if img_scale > 0 and not found:
+        if img_scale > 0 and not found and size[k] > min_size and not shown[f]:
             centre[k] = _holds(
                 (ax - 1.0) * img_scale,
                 (ay - 1.0) * img_scale,
@@ -275,38 +271,134 @@ def classify(
                 (cx - 1.0) * img_scale,
                 (cy - 1.0) * img_scale,
                 s,
+                int(round(img_scale * grid)),
             )
 
 
+@nb.njit(cache=True, nogil=True)
+def _any_crossing(
+    k, f, ax, ay, bx, by, cx, cy, s, lab, lbc, lca, umin, umax, vmin, vmax,
+    r0, r1, c0, c1, cols, start, segs, box, su0, sv0, su1, sv1, slen, p0, p1,
+    alive, normal, offset, target, depth, forward,
+):  # fmt: skip
+    """Whether an ``alive`` segment of the buckets [r0, r1] x [c0, c1], not wholly beyond
+    the plane of face ``f``, crosses the triangle (`classify`; a segment in several of
+    the buckets may be tested more than once)."""
+    n_t = normal[f, 0] * target[0] + normal[f, 1] * target[1] + normal[f, 2] * target[2]
+    n_w = normal[f, 0] * forward[0] + normal[f, 1] * forward[1] + normal[f, 2] * forward[2]
+    eye_side = 1.0 if n_t - depth * n_w - offset[f] > 0 else -1.0  # N . e - offset
+    # 1e-6 radii: a crossing segment lies in its faces' planes, its ends are float32 hits
+    n_len = np.sqrt(normal[f, 0] ** 2 + normal[f, 1] ** 2 + normal[f, 2] ** 2)
+    tol = 1e-6 * n_len + 1e-12 * abs(offset[f])
+    for r in range(r0, r1 + 1):
+        for c in range(c0, c1 + 1):
+            cell = r * cols + c
+            for j in range(start[cell], start[cell + 1]):
+                # the entries' boxes lie in bucket order: read in sequence, most fail here
+                if box[j, 1] <= umin or box[j, 0] >= umax:
+                    continue
+                if box[j, 3] <= vmin or box[j, 2] >= vmax:
+                    continue
+                g = segs[j]
+                if not alive[g]:
+                    continue
+                if _behind_side(p0[g], p1[g], normal, offset, eye_side, f, tol):
+                    continue
+                if _crosses(
+                    ax, ay, bx, by, cx, cy, s, lab, lbc, lca,
+                    su0[g], sv0[g], su1[g], sv1[g], slen[g],
+                ):  # fmt: skip
+                    return True
+    return False
+
+
 @nb.njit(cache=True, nogil=True, inline="always")
-def _behind_side(p, q, normal, offset, eye_side, k):
+def _behind_side(p, q, normal, offset, eye_side, k, tol):
+    """Whether p and q both lie beyond face k's plane, seen from the eye's side."""
     a = normal[k, 0] * p[0] + normal[k, 1] * p[1] + normal[k, 2] * p[2] - offset[k]
     b = normal[k, 0] * q[0] + normal[k, 1] * q[1] + normal[k, 2] * q[2] - offset[k]
-    # 1e-6 radii: a crossing segment lies in its faces' planes, its ends are float32 hits
-    n_len = np.sqrt(normal[k, 0] ** 2 + normal[k, 1] ** 2 + normal[k, 2] ** 2)
-    tol = 1e-6 * n_len + 1e-12 * abs(offset[k])
     return eye_side * a < -tol and eye_side * b < -tol
 
 
 @nb.njit(cache=True, nogil=True)
-def _holds(ax, ay, bx, by, cx, cy, s):
-    """1 if the triangle (image pixels, orientation s) holds a pixel centre strictly
-    inside."""
-    c0 = int(np.ceil(min(ax, bx, cx) - 0.5))
-    c1 = int(np.floor(max(ax, bx, cx) - 0.5))
-    r0 = int(np.ceil(min(ay, by, cy) - 0.5))
-    r1 = int(np.floor(max(ay, by, cy) - 0.5))
+def _holds(ax, ay, bx, by, cx, cy, s, side):
+    """1 + the flat index of a pixel centre that the triangle (image pixels, orientation
+    s) holds inside, at least `HOLD_MARGIN` pixels from its edges, in an image of
+    ``side`` pixels a side; 0 if none."""
+    # twice the area of (edge, point) is the point's distance from the edge times its length
+    mab = HOLD_MARGIN * np.sqrt((bx - ax) ** 2 + (by - ay) ** 2)
+    mbc = HOLD_MARGIN * np.sqrt((cx - bx) ** 2 + (cy - by) ** 2)
+    mca = HOLD_MARGIN * np.sqrt((ax - cx) ** 2 + (ay - cy) ** 2)
+    c0 = max(0, int(np.ceil(min(ax, bx, cx) - 0.5)))
+    c1 = min(side - 1, int(np.floor(max(ax, bx, cx) - 0.5)))
+    r0 = max(0, int(np.ceil(min(ay, by, cy) - 0.5)))
+    r1 = min(side - 1, int(np.floor(max(ay, by, cy) - 0.5)))
     for r in range(r0, r1 + 1):
         y = r + 0.5
         for c in range(c0, c1 + 1):
             x = c + 0.5
             if (
-                s * _side(ax, ay, bx, by, x, y) > 0.0
-                and s * _side(bx, by, cx, cy, x, y) > 0.0
-                and s * _side(cx, cy, ax, ay, x, y) > 0.0
+                s * _side(ax, ay, bx, by, x, y) > mab
+                and s * _side(bx, by, cx, cy, x, y) > mbc
+                and s * _side(cx, cy, ax, ay, x, y) > mca
             ):
-                return 1
+                return 1 + r * side + c
     return 0
+
+
+@nb.njit(cache=True, nogil=True)
+def groups(a, b, n):
+    """The connected components of n nodes joined by the edges (a[k], b[k]): each node's
+    label, the smallest node of its component (union by smaller root, path halving)."""
+    root = np.arange(n)
+    for k in range(len(a)):
+        x, y = a[k], b[k]
+        while root[x] != x:
+            root[x] = root[root[x]]
+            x = root[x]
+        while root[y] != y:
+            root[y] = root[root[y]]
+            y = root[y]
+        if x < y:
+            root[y] = x
+        elif y < x:
+            root[x] = y
+    for i in range(n):
+        root[i] = root[root[i]]
+    return root
+
+
+@nb.njit(cache=True, nogil=True)
+def rays_to(tri, which, target, depth, right, up, forward, skip, half, fits, near, org, dirs,
+            length, inside):  # fmt: skip
+    """Rays from the eye towards the centroid of each triangle ``tri[which[k]]``: float32
+    origins ``skip`` radii out from the eye and unit directions, the float64 distance
+    from the origin to the centroid, and whether the centroid lies in the image's frustum
+    (always, if it ``fits``). The eye is e = target - depth forward: p - e is formed as
+    (p - target) + depth forward, with no large terms for a far eye."""
+    for k in range(which.shape[0]):
+        t = which[k]
+        px = (tri[t, 0, 0] + tri[t, 1, 0] + tri[t, 2, 0]) / 3.0
+        py = (tri[t, 0, 1] + tri[t, 1, 1] + tri[t, 2, 1]) / 3.0
+        pz = (tri[t, 0, 2] + tri[t, 1, 2] + tri[t, 2, 2]) / 3.0
+        rx, ry, rz = px - target[0], py - target[1], pz - target[2]
+        cx = rx * right[0] + ry * right[1] + rz * right[2]
+        cy = rx * up[0] + ry * up[1] + rz * up[2]
+        cz = rx * forward[0] + ry * forward[1] + rz * forward[2] + depth
+        dist = np.sqrt(cx * cx + cy * cy + cz * cz)
+        ux = (cx * right[0] + cy * up[0] + cz * forward[0]) / dist
+        uy = (cx * right[1] + cy * up[1] + cz * forward[1]) / dist
+        uz = (cx * right[2] + cy * up[2] + cz * forward[2]) / dist
+        run = dist - skip
+        org[k, 0] = px - run * ux
+        org[k, 1] = py - run * uy
+        org[k, 2] = pz - run * uz
+        dirs[k, 0] = ux
+        dirs[k, 1] = uy
+        dirs[k, 2] = uz
+        length[k] = run
+        lim = half * cz
+        inside[k] = fits or (cz > near and abs(cx) <= lim and abs(cy) <= lim)
 
 
 @nb.njit(cache=True, nogil=True)

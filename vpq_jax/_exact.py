@@ -133,10 +133,11 @@ class ExactRenderer:
         return self._geometry
 
     def converged(
-        self, camera: Camera, image: tuple[np.ndarray, np.ndarray] | None = None
+        self, camera: Camera, image: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
     ) -> _converged.Converged:
         """Converged visible solid angles from ``camera`` (`vpq_jax._converged`), helped
-        by the per-face pixel sums and counts of its item buffer if given."""
+        by the per-face pixel sums and counts of its item buffer and the buffer itself, if
+        given."""
         return _converged.converged_angles(
             self._scene, self.geometry(), self.mesh, camera, self.threads, image
         )
@@ -157,7 +158,7 @@ class ExactRenderer:
         # all zeros, a_0 = 4 pi
         step = None
         if converged:
-            res = self.converged(camera, (sa, counts))
+            res = self.converged(camera, (sa, counts, ids))
             sa, step = res.solid_angles, res.step
         return ExactView(
             solid_angles=sa,

@@ -454,109 +454,113 @@ def best_view(
     timings: dict[str, float] = {}
 
     mid = 0.5 * (lo + hi)
-    t0 = time.perf_counter()
-    model = model_for(mesh, model, mid, note)
-    timings["build"] = time.perf_counter() - t0
-    maximise = MAXIMISE[measure]
-    sign = -1.0 if maximise else 1.0
-
-    note("starts")
-    t0 = time.perf_counter()
-    smodel, name = search_model(model, measure, mid)
-    dtype = model.center.dtype
-    bounds = jnp.asarray([lo, hi], dtype)
-    names, coef = _program(name, sign)
-    coef = jnp.asarray(coef, dtype)
-    p = 4 if hi > lo else 3
-    host = smodel._kernel_unusable(jnp.zeros((1, 3))) is None and "heuristic" not in names
-    token = _kernel_jax.register_model(smodel) if host else None
-    # compile the search and the exact scores while the coarse sweep runs (XLA compiles
-    # without the GIL; the sweep is numba's); the calls below then find them compiled
-    search_args = (smodel.center, smodel.radius, jnp.zeros((int(starts), p), dtype), bounds)
-    resolution_arg = jnp.asarray(float(smodel.resolution), dtype)
-    search_args += (coef, token, resolution_arg, solver, names, int(max_steps))
-    # and the exact pass's scene and geometry (crossing curves, coinciding faces)
-    calls = [lambda: compile_scores(mesh), lambda: renderer(mesh).geometry()]
-    if host:
-        calls.insert(0, lambda: _search_host.lower(*search_args).compile())
-    with _Background(calls) as compiling:  # the search's program first, then the scores'
-        dirs = sphere_points(int(coarse))
-        coarse_eyes = mesh.center + mid * mesh.radius * dirs
-        values = np.asarray(smodel.sweep(coarse_eyes, names=(name,))[name])
-        sep = 2.0 * np.sqrt(4.0 * np.pi / coarse) if separation is None else float(separation)
-        picked = pick_separated(dirs, sign * values, int(starts), sep)
-        timings["starts"] = time.perf_counter() - t0
-
-        note("optimise")
+    # the exact pass's score programs, scene and geometry (crossing curves, coinciding
+    # faces), prepared in a thread from the start: the model is built and searched
+    # meanwhile, and the re-scoring finds them ready
+    exact_calls = [lambda: compile_scores(mesh), lambda: renderer(mesh).geometry()]
+    with _Background(exact_calls) as exact_ready:
         t0 = time.perf_counter()
-        s0 = 0.0  # the middle of the distance range
-        y0s = _minimise.initial(jnp.asarray(dirs[picked], dtype), hi > lo, s0)
-        if host:
-            compiling.wait(0)
-            traces, ends, paths = _search_host(
-                smodel.center, smodel.radius, y0s, bounds, coef, token, resolution_arg,
-                solver, names, int(max_steps),
-            )  # fmt: skip
-        else:
-            traces, ends, paths = _search(smodel, y0s, bounds, coef, solver, names, int(max_steps))
-        ends = np.asarray(ends, np.float64)
-        final_values = soft_values(smodel, ends, name, coarse_eyes)
-        timings["optimise"] = time.perf_counter() - t0
+        model = model_for(mesh, model, mid, note)
+        timings["build"] = time.perf_counter() - t0
+        maximise = MAXIMISE[measure]
+        sign = -1.0 if maximise else 1.0
 
-        note("rescore")
+        note("starts")
         t0 = time.perf_counter()
-        ok = np.isfinite(final_values) & np.all(np.isfinite(ends), axis=1)
-        end_dirs = ends - mesh.center
-        end_dirs /= np.linalg.norm(end_dirs, axis=1, keepdims=True)
-        score = np.where(ok, sign * final_values, np.inf)
-        best = pick_separated(end_dirs, score, int(rescore), np.radians(0.5))
-        best = best[ok[best]]
-        cand = np.concatenate([ends[best], coarse_eyes[picked[:1]]])
-        compiling.wait(len(calls) - 1)
-        scored = []
-        for e in cand:
-            view = exact_view(mesh, e, resolution=resolution)
-            scored.append((*exact_value(mesh, view, measure, mid, resolution), view))
-        exact_vals = np.array([s[0] for s in scored])
-        exact_errs = np.array([s[1] for s in scored])
-        empty = np.array([s[2]["visible_faces"] == 0 for s in scored])
-        if empty.all():
-            raise EmptyViewError(
-                f"none of the {len(cand)} candidate views sees the mesh (a flat mesh seen "
-                "edge-on from every start?); use a larger coarse sweep"
-            )
-        soft_cand = np.concatenate([final_values[best], values[picked[:1]]])
-        win = choose(exact_vals, exact_errs, soft_cand, maximise, empty)
-        timings["rescore"] = time.perf_counter() - t0
+        smodel, name = search_model(model, measure, mid)
+        dtype = model.center.dtype
+        bounds = jnp.asarray([lo, hi], dtype)
+        names, coef = _program(name, sign)
+        coef = jnp.asarray(coef, dtype)
+        p = 4 if hi > lo else 3
+        host = smodel._kernel_unusable(jnp.zeros((1, 3))) is None and "heuristic" not in names
+        token = _kernel_jax.register_model(smodel) if host else None
+        # compile the search and the exact scores while the coarse sweep runs (XLA compiles
+        # without the GIL; the sweep is numba's); the calls below then find them compiled
+        search_args = (smodel.center, smodel.radius, jnp.zeros((int(starts), p), dtype), bounds)
+        resolution_arg = jnp.asarray(float(smodel.resolution), dtype)
+        search_args += (coef, token, resolution_arg, solver, names, int(max_steps))
+        calls = [lambda: _search_host.lower(*search_args).compile()] if host else []
+        with _Background(calls) as compiling:
+            dirs = sphere_points(int(coarse))
+            coarse_eyes = mesh.center + mid * mesh.radius * dirs
+            values = np.asarray(smodel.sweep(coarse_eyes, names=(name,))[name])
+            sep = 2.0 * np.sqrt(4.0 * np.pi / coarse) if separation is None else float(separation)
+            picked = pick_separated(dirs, sign * values, int(starts), sep)
+            timings["starts"] = time.perf_counter() - t0
 
-    eye = cand[win]
-    rel = eye - mesh.center
-    dist = float(np.linalg.norm(rel))
-    soft_at = float(soft_cand[win])
-    return BestView(
-        eye=eye,
-        direction=rel / dist,
-        distance=dist / mesh.radius,
-        value=soft_at,
-        exact_value=float(exact_vals[win]),
-        exact_error=float(exact_errs[win]),
-        exact=scored[win][2],
-        measure=measure,
-        maximise=maximise,
-        start_eyes=coarse_eyes[picked],
-        start_values=values[picked],
-        final_eyes=ends,
-        final_values=final_values,
-        statuses=_minimise.status_names(traces.result),
-        iterations=np.asarray(traces.steps),
-        trace=np.asarray(paths, np.float64),
-        candidate_eyes=cand,
-        candidate_values=exact_vals,
-        candidate_errors=exact_errs,
-        candidate_soft_values=soft_cand,
-        coarse_eyes=coarse_eyes,
-        coarse_values=values,
-        view=scored[win][3],
-        seconds=time.perf_counter() - t_start,
-        timings=timings,
-    )
+            note("optimise")
+            t0 = time.perf_counter()
+            s0 = 0.0  # the middle of the distance range
+            y0s = _minimise.initial(jnp.asarray(dirs[picked], dtype), hi > lo, s0)
+            if host:
+                compiling.wait(0)
+                traces, ends, paths = _search_host(
+                    smodel.center, smodel.radius, y0s, bounds, coef, token, resolution_arg,
+                    solver, names, int(max_steps),
+                )  # fmt: skip
+            else:
+                traces, ends, paths = _search(
+                    smodel, y0s, bounds, coef, solver, names, int(max_steps)
+                )
+            ends = np.asarray(ends, np.float64)
+            final_values = soft_values(smodel, ends, name, coarse_eyes)
+            timings["optimise"] = time.perf_counter() - t0
+
+            note("rescore")
+            t0 = time.perf_counter()
+            ok = np.isfinite(final_values) & np.all(np.isfinite(ends), axis=1)
+            end_dirs = ends - mesh.center
+            end_dirs /= np.linalg.norm(end_dirs, axis=1, keepdims=True)
+            score = np.where(ok, sign * final_values, np.inf)
+            best = pick_separated(end_dirs, score, int(rescore), np.radians(0.5))
+            best = best[ok[best]]
+            cand = np.concatenate([ends[best], coarse_eyes[picked[:1]]])
+            exact_ready.wait(len(exact_calls) - 1)
+            scored = []
+            for e in cand:
+                view = exact_view(mesh, e, resolution=resolution)
+                scored.append((*exact_value(mesh, view, measure, mid, resolution), view))
+            exact_vals = np.array([s[0] for s in scored])
+            exact_errs = np.array([s[1] for s in scored])
+            empty = np.array([s[2]["visible_faces"] == 0 for s in scored])
+            if empty.all():
+                raise EmptyViewError(
+                    f"none of the {len(cand)} candidate views sees the mesh (a flat mesh seen "
+                    "edge-on from every start?); use a larger coarse sweep"
+                )
+            soft_cand = np.concatenate([final_values[best], values[picked[:1]]])
+            win = choose(exact_vals, exact_errs, soft_cand, maximise, empty)
+            timings["rescore"] = time.perf_counter() - t0
+
+        eye = cand[win]
+        rel = eye - mesh.center
+        dist = float(np.linalg.norm(rel))
+        soft_at = float(soft_cand[win])
+        return BestView(
+            eye=eye,
+            direction=rel / dist,
+            distance=dist / mesh.radius,
+            value=soft_at,
+            exact_value=float(exact_vals[win]),
+            exact_error=float(exact_errs[win]),
+            exact=scored[win][2],
+            measure=measure,
+            maximise=maximise,
+            start_eyes=coarse_eyes[picked],
+            start_values=values[picked],
+            final_eyes=ends,
+            final_values=final_values,
+            statuses=_minimise.status_names(traces.result),
+            iterations=np.asarray(traces.steps),
+            trace=np.asarray(paths, np.float64),
+            candidate_eyes=cand,
+            candidate_values=exact_vals,
+            candidate_errors=exact_errs,
+            candidate_soft_values=soft_cand,
+            coarse_eyes=coarse_eyes,
+            coarse_values=values,
+            view=scored[win][3],
+            seconds=time.perf_counter() - t_start,
+            timings=timings,
+        )

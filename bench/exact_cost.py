@@ -5,6 +5,15 @@ in the same process (issue 15's cost bounds).
   over 642 Fibonacci eyes at 3 radii, at ``resolution=512`` without error estimates (the
   old default) and at the default ``"auto"`` with them. Each is run ``--repeats`` times,
   alternating; medians. The bound: auto <= 2.5 x 512^2.
+* cli: the command itself, ``vpq sphere MESH --views 642`` from a fresh process (start-up,
+  loading, compiling and writing included), with the code of ``--baseline-src`` (a
+  checkout of the revision whose biased sweep the bound is stated against: issue 15 was
+  filed at c8be4ef, whose ``sphere`` cast a 512^2 item buffer on one core; ``git worktree
+  add DIR c8be4ef``) and with this checkout's default ``auto`` (this checkout's
+  ``--resolution 512`` also estimates that image's error, so it computes the converged
+  values too: the sweep rows above time the bare 512^2 pass); alternating, ``--repeats``
+  times, medians; ratios against the baseline revision. Skipped without
+  ``--baseline-src``.
 * rescore: the re-scoring stage of ``best_view`` (its ``timings["rescore"]``: the exact
   values of its candidates, converged, with errors; the first exact view of the mesh,
   which builds the Embree scene and the converged pass's geometry, included) against the
@@ -12,13 +21,16 @@ in the same process (issue 15's cost bounds).
   fresh renderer. The bound: <= 2 s on lucy.
 
 Run: ``python bench/exact_cost.py [--mesh lucy.obj] [--views 642] [--repeats 1]
-[--skip-sweep] [--skip-rescore]``.
+[--skip-sweep] [--skip-rescore] [--baseline-src DIR]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import subprocess
 import sys
+import tempfile
 import time
 import warnings
 from pathlib import Path
@@ -77,6 +89,38 @@ def rescore_rows(mesh: vpq_jax.Mesh, repeats: int) -> list[list]:
     ]  # fmt: skip
 
 
+def _cli_seconds(src: Path, mesh: str, views: int, extra: list[str]) -> float:
+    """Wall seconds of ``vpq sphere`` run from the code at ``src`` in a fresh process."""
+    env = dict(os.environ, PYTHONPATH=str(src))
+    code = "import sys; from vpq_jax._cli import main; sys.exit(main())"
+    with tempfile.TemporaryDirectory() as out:
+        cmd = [sys.executable, "-c", code, "sphere", mesh, "--views", str(views), "--quiet"]
+        t = time.perf_counter()
+        subprocess.run(
+            [*cmd, "--out", out, *extra], env=env, check=True, capture_output=True, cwd=out
+        )
+        return time.perf_counter() - t
+
+
+def cli_rows(mesh: str, views: int, repeats: int, baseline: Path) -> list[list]:
+    here = Path(__file__).resolve().parents[1]
+    runs = {
+        "baseline revision (512², its default)": (baseline, []),
+        "this checkout, auto (converged, errors)": (here, []),
+    }
+    times: dict[str, list[float]] = {k: [] for k in runs}
+    for _ in range(repeats):
+        for name, (src, extra) in runs.items():
+            times[name].append(_cli_seconds(src, mesh, views, extra))
+    base = float(np.median(times["baseline revision (512², its default)"]))
+    stage = f"vpq sphere --views {views}"
+    return [
+        [stage, name, f"{np.median(t):.1f}", f"{1000 * np.median(t) / views:.0f}",
+         f"{np.median(t) / base:.2f}"]
+        for name, t in times.items()
+    ]  # fmt: skip
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--mesh", default=str(SHARED_MESHES / "lucy.obj"))
@@ -84,6 +128,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--skip-sweep", action="store_true")
     ap.add_argument("--skip-rescore", action="store_true")
+    ap.add_argument("--baseline-src", type=Path, help="checkout of the baseline revision")
     args = ap.parse_args(argv)
     warnings.simplefilter("ignore")
     mesh = vpq_jax.load_mesh(args.mesh)
@@ -92,6 +137,9 @@ def main(argv: list[str] | None = None) -> int:
         rows += rescore_rows(mesh, args.repeats)
     if not args.skip_sweep:
         rows += sweep_rows(mesh, args.views, args.repeats)
+    if args.baseline_src is not None:
+        path = str(Path(args.mesh).resolve())
+        rows += cli_rows(path, args.views, args.repeats, args.baseline_src)
     print(f"{mesh.name} ({mesh.num_faces} faces), medians of {args.repeats}")
     print(markdown_table(["stage", "exact pass", "seconds", "ms/view", "ratio"], rows))
     return 0

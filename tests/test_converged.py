@@ -328,6 +328,47 @@ def test_duplicated_face_is_counted_once(d):
     assert abs(view.solid_angles.sum() - omega) <= 1e-3 * omega
 
 
+@pytest.mark.parametrize("d", [DIRECTION, -DIRECTION], ids=["front", "back"])
+def test_a_face_modelled_for_both_sides_is_seen_as_its_copy_turned_to_the_eye(d):
+    """A triangle and a copy wound the other way (two-sided modelling): the copy turned
+    towards the eye takes the triangle's solid angle (Van Oosterom-Strackee) and every
+    pixel, in the item buffer and in the converged values, from either side; rays meet
+    the two as rounding decides, the rule does not."""
+    mesh = _mesh_of(np.stack([TRIANGLE, TRIANGLE[::-1]]))
+    eye = mesh.center + 3 * mesh.radius * np.asarray(d)
+    facing = int(np.dot(mesh.face_normals[1], eye - mesh.centroids[1]) > 0)
+    omega = triangle_solid_angle(eye, TRIANGLE[None])[0]
+    view = vq.exact_view(mesh, eye)
+    assert abs(view.solid_angles[facing] - omega) <= 1e-6 * omega
+    assert view.solid_angles[1 - facing] == 0.0 and view.pixel_counts[1 - facing] == 0
+    image = vq.exact_view(mesh, eye, resolution=256)
+    assert image.pixel_counts[1 - facing] == 0 and image.pixel_counts[facing] > 1000
+    assert set(np.unique(image.item_buffer)) == {-1, facing}
+
+
+def test_a_box_modelled_for_both_sides():
+    """A box whose every face is modelled twice, outward and inward (a soup): seen from
+    outside, the outward copies are the box, so the visible solid angles are the single
+    box's (closed form: its faces turned to the eye) on them and 0 on the inward ones;
+    entropy is the single box's and KL exceeds it by ln 2 exactly (each area fraction
+    halves)."""
+    box = trimesh.creation.box(extents=[1.0, 0.7, 0.5])
+    tri = box.triangles
+    double = _mesh_of(np.concatenate([tri, tri[:, ::-1]]))
+    single = _mesh_of(tri)
+    n = len(tri)
+    for d in _fibonacci(5):
+        eye = single.center + 3 * single.radius * d
+        want = _front_solid_angles(single, eye)
+        view = vq.exact_view(double, eye)
+        assert np.abs(view.solid_angles[:n] - want).max() <= 1e-6 * want.sum()
+        assert np.all(view.solid_angles[n:] == 0.0)
+        got = vq.view_measures(double, view)
+        ref = _measures(want, single.face_areas)
+        assert abs(got["kl"] - (ref["kl"] + np.log(2.0))) <= 1e-5
+        assert abs(got["entropy"] - ref["entropy"]) <= 1e-5
+
+
 @pytest.mark.parametrize("d", [[0.6, 0.2, 0.77], [-0.5, -0.3, 0.8]], ids=["front", "back"])
 def test_wall_from_both_sides(d):
     """A wall modelled from both sides (its two triangles and the same two wound the other

@@ -56,7 +56,7 @@ from jaxtyping import Bool, Float, Int
 from ._camera import Camera
 from ._constants import tol
 from ._mesh import Mesh
-from ._raycast import MARGIN, TILE_RAYS, run_all
+from ._raycast import MARGIN, TILE_RAYS, facing_copy, first_copies, merge_vertices, run_all
 
 GRID = 1024  # cells a side of the image plane's grid
 BUCKET = 4  # segments are listed by squares of BUCKET x BUCKET cells
@@ -92,17 +92,18 @@ class Geometry:
         """Edges by merged vertex position: pairs of faces that share one (``pair``,
         (E, 2)), and the endpoints of every edge that is always a contour (boundary or
         non-manifold: ``fixed``, (B, 2, 3))."""
-        used, inverse = np.unique(mesh.faces, return_inverse=True)
-        pos = mesh.local(mesh.vertices[used])
-        _, merged = np.unique(pos, axis=0, return_inverse=True)
-        corner = merged.reshape(-1)[inverse.reshape(-1, 3)]
+        corner, vpos = merge_vertices(mesh)
         self.corner = corner  # (F, 3) merged vertex of each corner
+        self.rep = first_copies(corner)
+        self.own = self.rep == np.arange(mesh.num_faces)  # the first of its copies
         a = corner[:, [0, 1, 2]].reshape(-1)
         b = corner[:, [1, 2, 0]].reshape(-1)
         lo, hi = np.minimum(a, b), np.maximum(a, b)
         face = np.repeat(np.arange(mesh.num_faces), 3)
         up = a < b  # the edge's direction in its face
-        keep = lo != hi  # an edge collapsed by merging is no edge
+        # an edge collapsed by merging is no edge; the surface is that of the faces'
+        # first copies (a face modelled twice, for both sides, is one face here)
+        keep = (lo != hi) & self.own[face]
         lo, hi, face, up = lo[keep], hi[keep], face[keep], up[keep]
         key = lo.astype(np.int64) * (int(corner.max()) + 1) + hi
         order = np.argsort(key, kind="stable")
@@ -112,8 +113,6 @@ class Geometry:
         two = first[count == 2]
         self.pair = np.stack([face[two], face[two + 1]], axis=1)
         other = first[count != 2]
-        vpos = np.zeros((int(corner.max()) + 1, 3))
-        vpos[merged] = pos
         self.pair_ends = np.stack([vpos[lo[two]], vpos[hi[two]]], axis=1)  # (E, 2, 3)
         self.fixed = np.stack([vpos[lo[other]], vpos[hi[other]]], axis=1)  # (B, 2, 3)
         # a boundary edge's one face (-1 for a non-manifold edge)
@@ -172,7 +171,7 @@ def find_ties(geo: Geometry) -> Bool[np.ndarray, " faces"]:
     big = np.argmax(np.abs(n), axis=1)
     n = n * np.sign(n[np.arange(len(n)), big])[:, None]
     key = np.round(np.column_stack([n, np.einsum("ij,ij->i", n, geo.centroid)]), _PLANE_DIGITS)
-    live = np.flatnonzero(geo.live)
+    live = np.flatnonzero(geo.live & geo.own)  # copies of a face are that face
     _, plane, count = np.unique(key[live], axis=0, return_inverse=True, return_counts=True)
     plane = plane.reshape(-1)
     tied = np.zeros(len(geo.tri), bool)
@@ -268,7 +267,7 @@ def find_crossings(geo: Geometry, scene) -> Float[np.ndarray, "k 2 3"]:
     own, an edge of one face crosses the other, and
     each crossing pair of faces has two such points (more or fewer only numerically),
     joined here into segments."""
-    live = np.flatnonzero(geo.live)
+    live = np.flatnonzero(geo.live & geo.own)
     if not len(live):
         return np.zeros((0, 2, 3))
     tri = geo.tri[live]
@@ -293,7 +292,7 @@ def find_crossings(geo: Geometry, scene) -> Float[np.ndarray, "k 2 3"]:
         )
         prim, t = res["primID"].astype(np.int64), res["tfar"].astype(np.float64)
         hit = prim >= 0
-        todo, prim, t = todo[hit], prim[hit], t[hit]
+        todo, prim, t = todo[hit], geo.rep[prim[hit]], t[hit]
         far = _crossing(geo, own[todo], prim, o[hit] + t[:, None] * unit[todo], length[todo])
         found_pair.append(np.sort(np.stack([own[todo[far]], prim[far]], axis=1), axis=1))
         found_at.append(o[hit][far] + t[far, None] * unit[todo[far]])
@@ -535,10 +534,12 @@ def _visible(
     which: Int[np.ndarray, " n"],
     faces: Int[np.ndarray, " n"],
     threads: int,
+    rep: Int[np.ndarray, " faces"],
 ) -> Bool[np.ndarray, " n"]:
     """Whether the eye sees the centroid of each triangle ``tri[which[k]]`` (on face
-    ``faces[k]``) within the image's frustum: the ray from the eye meets its own face
-    first (or nothing: it grazed an edge)."""
+    ``faces[k]``, a first copy) within the image's frustum: the ray from the eye meets its
+    own face first, or a copy of it (``rep``: `Geometry.rep`), or nothing (it grazed an
+    edge)."""
     from . import _converged_numba as kern
 
     vis = np.zeros(len(faces), bool)
@@ -557,7 +558,8 @@ def _visible(
         prim, far = res["primID"], res["tfar"]
         # another face at the point's own depth (lying on it) takes the ray, as in the
         # item buffer: only a hit of the face itself, or none, or beyond it, sees it
-        seen = (prim == faces[a:b]) | (prim < 0) | (far > length + tol.grazing)
+        own = (prim >= 0) & (rep[np.maximum(prim, 0)] == faces[a:b])  # any of its copies
+        seen = own | (prim < 0) | (far > length + tol.grazing)
         vis[a:b] = seen & inside
 
     run_all(run, starts, threads)
@@ -608,9 +610,13 @@ def converged_angles(
     centre, and they are the values of faces that coincide with others."""
     view = _View.of(mesh, camera)
     side = geo.normal @ view.eye - geo.offset  # > 0: the eye sees the front
-    # faces of closed surfaces turned away: hidden, whatever crosses them
+    # faces of closed surfaces turned away: hidden, whatever crosses them; copies of a
+    # face are computed as their first copy, which then shares its value with them
     away = geo.sealed * side < 0
-    look = geo.live & ~away
+    look = geo.live & ~away & geo.own
+    if image is not None and not geo.own.all():  # the pixels of a face's copies are its own
+        image = (*(np.bincount(geo.rep, x, minlength=mesh.num_faces) for x in image[:2]),
+                 image[2])  # fmt: skip
     omega = np.zeros(mesh.num_faces)
     omega[look] = _solid_angles(geo.tri[look], view.eye)
     fine = np.zeros(mesh.num_faces)
@@ -637,7 +643,25 @@ def converged_angles(
         scene, view, geo, lines, alive, cand, threads, fine, coarse,
         None if image is None else image[2],
     )  # fmt: skip
+    if not geo.own.all():
+        _share_copies(geo, side, fine, coarse)
     return Converged(fine, fine - coarse, len(cand), rays)
+
+
+def _share_copies(
+    geo: Geometry,
+    side: Float[np.ndarray, " faces"],
+    fine: Float[np.ndarray, " faces"],
+    coarse: Float[np.ndarray, " faces"],
+) -> None:
+    """Give the value of each face that has copies (computed for its first copy: the
+    copies are one surface) to the copy the eye sees (`_raycast.facing_copy`, the item
+    buffer's rule too)."""
+    choice = facing_copy(geo.rep, side)
+    copies = np.flatnonzero(choice != geo.rep)
+    first = geo.rep[copies]
+    fine[copies], coarse[copies] = fine[first], coarse[first]
+    fine[first], coarse[first] = 0.0, 0.0
 
 
 def _whole_faces(
@@ -722,7 +746,7 @@ def _decide_whole(
     free = new[~split & (decided == 0)]  # a ray a group
     _, first = np.unique(group[free], return_index=True)
     asked = np.concatenate([alone, free[first]])
-    state[asked] = np.where(_visible(scene, view, geo.tri, asked, asked, threads), 1, -1)
+    state[asked] = np.where(_visible(scene, view, geo.tri, asked, asked, threads, geo.rep), 1, -1)
     by_group = np.zeros(n, np.int8)
     by_group[group[free[first]]] = state[free[first]]
     state[free] = by_group[group[free]]
@@ -771,9 +795,9 @@ def _subdivide(
         held = leaf & (centre >= 0) & (size > PIECE) & ~geo.tied[kf]
         if flat is not None:
             shows = flat[centre[held]]
-            seen[held] = (shows == kf[held]) | (shows < 0)
+            seen[held] = (geo.rep[np.maximum(shows, 0)] == kf[held]) | (shows < 0)
         ask = np.flatnonzero(leaf & ~held)
-        seen[ask] = _visible(scene, view, kids, ask, kf[ask], threads)
+        seen[ask] = _visible(scene, view, kids, ask, kf[ask], threads, geo.rep)
         rays += len(ask)
         om = _solid_angles(kids, view.eye)
         np.add.at(fine, kf[leaf], om[leaf] * seen[leaf])

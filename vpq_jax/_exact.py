@@ -119,6 +119,7 @@ class ExactRenderer:
         self._scene.run(np.zeros((1, 3), np.float32), np.ones((1, 3), np.float32))
         self._faces: _raycast.Faces | None = None
         self._geometry: _converged.Geometry | None = None
+        self._copies: tuple | None = None
 
     def faces(self) -> _raycast.Faces:
         """The float64 triangles that grazing hits are re-decided with (built once)."""
@@ -142,13 +143,35 @@ class ExactRenderer:
             self._scene, self.geometry(), self.mesh, camera, self.threads, image
         )
 
+    def copies(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """For a mesh with faces modelled more than once (`_raycast.first_copies`): each
+        face's first copy and the planes (N, N . v0, bounding-sphere frame) of the faces;
+        None for one without (found once)."""
+        if self._copies is None:
+            rep = _raycast.first_copies(_raycast.merge_vertices(self.mesh)[0])
+            if (rep == np.arange(len(rep))).all():
+                self._copies = ()
+            else:
+                tri = self.mesh.local(self.mesh.triangles)
+                normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+                self._copies = (rep, normal, np.einsum("ij,ij->i", normal, tri[:, 0]))
+        return self._copies or None
+
     def cast(self, camera: Camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Item buffer of one camera, and per face the solid angle of its pixels and their
-        count (`vpq_jax._raycast.cast`)."""
+        count (`vpq_jax._raycast.cast`); of a face's copies, the one the eye sees takes
+        them all (`_raycast.facing_copy`: rays meet coinciding copies as rounding
+        decides)."""
         rays = _raycast.Rays.of(self.mesh, camera)
-        return _raycast.cast(
+        out = _raycast.cast(
             self._scene, self.faces, rays, self._altitude, self.threads, self._corners
         )
+        copies = self.copies()
+        if copies is None:
+            return out
+        rep, normal, offset = copies
+        choice = _raycast.facing_copy(rep, normal @ self.mesh.local(camera.eye) - offset)
+        return _raycast.to_facing(*out, choice)
 
     def view(self, camera: Camera, converged: bool = False) -> ExactView:
         """The view from ``camera``: its item buffer, with the converged solid angles if

@@ -252,17 +252,68 @@ def altitudes(tri: Float[np.ndarray, "faces 3 3"]) -> Float[np.ndarray, "faces 3
         return np.nan_to_num(twice_area[:, None] / opposite, posinf=0.0)
 
 
+def merge_vertices(mesh: Mesh) -> tuple[Int[np.ndarray, "faces 3"], Float[np.ndarray, "v 3"]]:
+    """Vertices merged by position (bounding-sphere frame): each face's merged corners and
+    the merged vertices' positions."""
+    used, inverse = np.unique(mesh.faces, return_inverse=True)
+    pos = mesh.local(mesh.vertices[used])
+    unique, merged = np.unique(pos, axis=0, return_inverse=True)
+    return merged.reshape(-1)[inverse.reshape(-1, 3)], unique
+
+
+def first_copies(corner: Int[np.ndarray, "faces 3"]) -> Int[np.ndarray, " faces"]:
+    """Per face, the smallest index of the faces with the same three (merged) corners, in
+    any order and winding (a face modelled twice, once for each side): itself if it has
+    no copy."""
+    n = len(corner)
+    key = np.sort(corner, axis=1).astype(np.int64)
+    m = int(key.max(initial=0)) + 1
+    if m**3 < 2**62:  # one integer a triangle: a flat unique
+        _, group = np.unique((key[:, 0] * m + key[:, 1]) * m + key[:, 2], return_inverse=True)
+    else:
+        _, group = np.unique(key, axis=0, return_inverse=True)
+    group = group.reshape(-1)
+    first = np.full(group.max(initial=-1) + 1, n)
+    np.minimum.at(first, group, np.arange(n))
+    return first[group]
+
+
+def facing_copy(rep: Int[np.ndarray, " faces"], side: Float[np.ndarray, " faces"]):
+    """Per face, the copy of it that the eye sees: the first of its copies (`first_copies`)
+    turned towards the eye (``side`` = N . e - offset > 0), else its first copy. Rays meet
+    coinciding copies as rounding decides; this rule gives each face's pixels and visible
+    solid angle to one copy, whatever the resolution."""
+    n = len(rep)
+    facing = np.where(side > 0, np.arange(n), n)
+    best = np.full(n, n)
+    np.minimum.at(best, rep, facing)
+    return np.where(best[rep] < n, best[rep], rep)
+
+
+def to_facing(
+    ids: Int[np.ndarray, "r r"],
+    sums: Float[np.ndarray, " faces"],
+    counts: Int[np.ndarray, " faces"],
+    choice: Int[np.ndarray, " faces"],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """An item buffer and its per-face sums with every pixel given to the copy of its face
+    that the eye sees (``choice``: `facing_copy`)."""
+    n = len(choice)
+    moved = np.where(ids >= 0, choice[np.maximum(ids, 0)], -1).astype(ids.dtype)
+    return (
+        moved,
+        np.bincount(choice, sums, minlength=n),
+        np.bincount(choice, counts, minlength=n).astype(counts.dtype),
+    )
+
+
 class Faces:
     """Float64 triangles of a mesh in the bounding-sphere frame, for re-deciding grazing
     hits: corners, altitudes, and the faces around each vertex (merged by position)."""
 
     def __init__(self, mesh: Mesh):
-        used, inverse = np.unique(mesh.faces, return_inverse=True)
-        inverse = inverse.reshape(-1, 3)
-        pos = mesh.local(mesh.vertices[used])
-        _, merged = np.unique(pos, axis=0, return_inverse=True)
-        self.corner = merged.reshape(-1)[inverse]  # (F, 3) merged vertex of each corner
-        self.tri = pos[inverse]  # (F, 3, 3)
+        self.corner, vpos = merge_vertices(mesh)  # (F, 3) merged vertex of each corner
+        self.tri = vpos[self.corner]  # (F, 3, 3)
         self.altitude = altitudes(self.tri)
         flat = self.corner.reshape(-1)
         order = np.argsort(flat, kind="stable")

@@ -617,8 +617,6 @@ def converged_angles(
     if image is not None and not geo.own.all():  # the pixels of a face's copies are its own
         image = (*(np.bincount(geo.rep, x, minlength=mesh.num_faces) for x in image[:2]),
                  image[2])  # fmt: skip
-    omega = np.zeros(mesh.num_faces)
-    omega[look] = _solid_angles(geo.tri[look], view.eye)
     fine = np.zeros(mesh.num_faces)
     coarse = np.zeros(mesh.num_faces)
     # faces that coincide with others: the item buffer's own values where it resolves
@@ -632,12 +630,10 @@ def converged_angles(
         t = np.flatnonzero(tied)
         fine[t], step = _tied_values(image[0][t], image[1][t])
         coarse[t] = fine[t] - step
-    live = np.flatnonzero(look & (omega > 0) & ~tied)
+    live = np.flatnonzero(look & ~tied)
     lines = _contours(geo, view, side)
     pixels = 0 if image is None else camera.resolution
-    cand, alive, rays = _whole_faces(
-        scene, view, geo, lines, live, omega, image, pixels, threads, fine
-    )
+    cand, alive, rays = _whole_faces(scene, view, geo, lines, live, image, pixels, threads, fine)
     coarse[live] = fine[live]  # faces seen wholly or not at all: one value at every level
     rays += _subdivide(
         scene, view, geo, lines, alive, cand, threads, fine, coarse,
@@ -670,14 +666,13 @@ def _whole_faces(
     geo: Geometry,
     lines: _Contours,
     faces: Int[np.ndarray, " n"],
-    omega: Float[np.ndarray, " faces"],
     image: tuple[np.ndarray, ...] | None,
     pixels: int,
     threads: int,
     out: Float[np.ndarray, " faces"],
 ) -> tuple[Int[np.ndarray, " c"], np.ndarray, int]:
     """Decide the ``faces`` that no contour segment crosses, seen wholly or not at all
-    (``out[f]`` = ``omega[f]`` or 0), by `_decide_whole`. Segments that those found
+    (``out[f]`` = its analytic solid angle or 0), by `_decide_whole`. Segments that those found
     hidden show to be hidden (`_hidden_segments`) are then dropped and the crossed faces
     tested again, `_PRUNE_ROUNDS` times at most. Returns the faces still crossed, the
     segments still alive (uint8) and the rays cast."""
@@ -694,8 +689,8 @@ def _whole_faces(
         rays += _decide_whole(
             scene, view, geo, lines, faces[plain], centre[plain], shown, state, threads
         )
-        whole = faces[plain]
-        out[whole] = omega[whole] * (state[whole] > 0)
+        seen = faces[plain][state[faces[plain]] > 0]
+        out[seen] = _solid_angles(geo.tri[seen], view.eye)
         faces = faces[~outside & flag]
         dead = _hidden_segments(lines, state < 0) & (alive > 0)
         if not dead.any() or not len(faces):

@@ -18,9 +18,8 @@ image's frustum):
   (`find_crossings`), or the image's border. A face whose projected interior no such
   segment crosses (segments wholly beyond the face's plane cannot hide it) is wholly
   visible or wholly hidden: the item buffer decides it if a pixel shows it or a pixel
-  centre lies inside it, else one ray at its centroid. An edge of a face so found hidden
-  is hidden with it, and is then no contour (`_hidden_segments`): the faces it crossed are
-  tested again without it.
+  centre lies inside it, else one ray at its centroid; and so is a group of such faces
+  joined by edges that are no contour (`_decide_whole`).
 * A face that a segment crosses is cut by midpoint subdivision, each piece again where a
   segment crosses it, down to pieces whose edges are at most `PIECE` cells of a `GRID`^2
   image (a sliver is cut as long as it is long); each leaf is seen at its centroid, by a
@@ -69,7 +68,6 @@ _EDGE_INSET = 1e-3  # crossing rays run this fraction of the way in from an edge
 _CROSS_ROUNDS = 8  # faces a crossing ray may look past
 _PLANE_DIGITS = 6  # a face's plane, in radii, to this many decimals
 _SMALL_PLANE = 64  # faces of a plane tested pair by pair (larger planes: by boxes first)
-_PRUNE_ROUNDS = 1  # rounds of dropping hidden segments and testing crossed faces again
 
 
 class Geometry:
@@ -403,10 +401,6 @@ class _Contours:
     segs: np.ndarray
     p0: np.ndarray  # (m, 3) the segments' ends in the bounding-sphere frame
     p1: np.ndarray
-    # (m, 2) the faces whose edge a segment is (-1: none, or not to be trusted), and
-    # whether the first one alone decides if the segment can be seen (`_hidden_segments`)
-    faces: np.ndarray
-    first_decides: np.ndarray
     table: np.ndarray  # `_converged_numba.bucket_table` of the buckets
     # per pair of `Geometry.pair`: no contour (two faces turned the same way, wound alike)
     smooth: np.ndarray
@@ -421,22 +415,10 @@ def _contours(geo: Geometry, view: _View, side: Float[np.ndarray, " faces"]) -> 
     a, b = geo.pair[:, 0], geo.pair[:, 1]
     flips = np.sign(side[a]) != np.sign(side[b])
     ends = np.concatenate([geo.pair_ends[flips], geo.fixed, geo.crossings])
-    # a contour edge of a closed surface: its face turned to the eye first
-    pair = geo.pair[flips]
-    turned = geo.sealed[pair[:, 0]] * side[pair[:, 0]] > 0
-    pair = np.where(turned[:, None], pair, pair[:, ::-1])
-    none = np.full(len(geo.crossings), -1)
-    faces = np.concatenate([
-        pair, np.stack([geo.fixed_face, np.full(len(geo.fixed), -1)], axis=1),
-        np.stack([none, none], axis=1),
-    ])  # fmt: skip
-    first = np.concatenate([geo.sealed[pair[:, 0]] != 0, np.ones(len(geo.fixed), bool), none > 0])
     u0, v0, u1, v1, keep = _clip_near(view, ends[:, 0], ends[:, 1])
     far = view.eye + 4.0 * view.forward  # the border lies nowhere: never behind a face
     p0 = np.concatenate([ends[keep, 0], np.repeat(view.eye[None], 4, axis=0)])
     p1 = np.concatenate([ends[keep, 1], np.repeat(far[None], 4, axis=0)])
-    faces = np.concatenate([faces[keep], np.full((4, 2), -1)])
-    first = np.concatenate([first[keep], np.zeros(4, bool)])
     n = GRID + 2.0
     lo, hi = 1.0, GRID + 1.0  # the image's border, in mask cells
     border = np.array([[lo, lo, hi, lo], [hi, lo, hi, hi], [hi, hi, lo, hi], [lo, hi, lo, lo]])
@@ -447,23 +429,7 @@ def _contours(geo: Geometry, view: _View, side: Float[np.ndarray, " faces"]) -> 
     start, segs = kern.cell_lists(u0 / BUCKET, v0 / BUCKET, u1 / BUCKET, v1 / BUCKET, cells, cells)
     table = kern.bucket_table(start, cells)
     smooth = ~flips & geo.oriented
-    return _Contours(u0, v0, u1, v1, start, segs, p0, p1, faces, first, table, smooth)
-
-
-def _hidden_segments(
-    lines: _Contours, hidden: Bool[np.ndarray, " faces"]
-) -> Bool[np.ndarray, " m"]:
-    """Segments that the eye cannot see, given faces known to be wholly hidden by a
-    surface in front of them (decided by a ray or a pixel centre, no contour crossing
-    them): an edge of such a face is hidden with it (but at points where that surface's
-    own outline meets it, itself a segment). A contour edge of a closed surface is hidden
-    when its face turned to the eye is (the other one, turned away, hides nothing from an
-    eye outside); any other edge when every face it bounds is; crossing curves, the
-    border and non-manifold edges are always kept."""
-    f0, f1 = lines.faces[:, 0], lines.faces[:, 1]
-    h0 = (f0 >= 0) & hidden[np.maximum(f0, 0)]
-    h1 = (f1 >= 0) & hidden[np.maximum(f1, 0)]
-    return h0 & (lines.first_decides | h1)
+    return _Contours(u0, v0, u1, v1, start, segs, p0, p1, table, smooth)
 
 
 def _clip_near(view: _View, p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -485,7 +451,6 @@ def _clip_near(view: _View, p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, .
 def _classify(
     view: _View,
     lines: _Contours,
-    alive: np.ndarray,
     tri: Float[np.ndarray, "t 3 3"],
     which: Int[np.ndarray, " n"],
     owner: Int[np.ndarray, " n"],
@@ -496,13 +461,13 @@ def _classify(
     min_size: float = -1.0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per triangle ``tri[which[k]]``, a piece of face ``owner[k]``: whether a contour
-    segment (of those ``alive``, uint8 per segment) that does not lie wholly beyond the
-    face's plane crosses its projected interior, or it reaches behind the eye; whether
-    it lies wholly outside the image; its longest projected edge in cells; and, for an
-    ``image`` of that many pixels a side, the flat index of one of its pixel centres that
-    it holds, or -1 (asked only of triangles that no segment crosses and whose face is not
-    ``shown``) (`_converged_numba.classify`, on ``threads`` threads: it holds no GIL).
-    Triangles no longer than ``min_size`` cells are not tested for crossings."""
+    segment that does not lie wholly beyond the face's plane crosses its projected
+    interior, or it reaches behind the eye; whether it lies wholly outside the image; its
+    longest projected edge in cells; and, for an ``image`` of that many pixels a side,
+    the flat index of a pixel centre that it holds, or -1 (asked only of triangles that
+    no segment crosses and whose face is not ``shown``) (`_converged_numba.classify`, on
+    ``threads`` threads: it holds no GIL). Triangles no longer than ``min_size`` cells are
+    tested neither for crossings nor for pixel centres."""
     from . import _converged_numba as kern
 
     n = len(which)
@@ -514,7 +479,7 @@ def _classify(
         view.target, view.depth, view.right, view.up, view.forward,
         GRID / (2.0 * view.half), _NEAR, GRID, BUCKET,
         lines.start, lines.segs, lines.table, lines.u0, lines.v0, lines.u1, lines.v1,
-        lines.p0, lines.p1, alive, geo.normal, geo.offset, shown, image / GRID, min_size,
+        lines.p0, lines.p1, geo.normal, geo.offset, shown, image / GRID, min_size,
     )  # fmt: skip
 
     def run(a: int, b: int) -> None:
@@ -633,10 +598,10 @@ def converged_angles(
     live = np.flatnonzero(look & ~tied)
     lines = _contours(geo, view, side)
     pixels = 0 if image is None else camera.resolution
-    cand, alive, rays = _whole_faces(scene, view, geo, lines, live, image, pixels, threads, fine)
+    cand, rays = _whole_faces(scene, view, geo, lines, live, image, pixels, threads, fine)
     coarse[live] = fine[live]  # faces seen wholly or not at all: one value at every level
     rays += _subdivide(
-        scene, view, geo, lines, alive, cand, threads, fine, coarse,
+        scene, view, geo, lines, cand, threads, fine, coarse,
         None if image is None else image[2],
     )  # fmt: skip
     if not geo.own.all():
@@ -670,33 +635,23 @@ def _whole_faces(
     pixels: int,
     threads: int,
     out: Float[np.ndarray, " faces"],
-) -> tuple[Int[np.ndarray, " c"], np.ndarray, int]:
+) -> tuple[Int[np.ndarray, " c"], int]:
     """Decide the ``faces`` that no contour segment crosses, seen wholly or not at all
-    (``out[f]`` = its analytic solid angle or 0), by `_decide_whole`. Segments that those found
-    hidden show to be hidden (`_hidden_segments`) are then dropped and the crossed faces
-    tested again, `_PRUNE_ROUNDS` times at most. Returns the faces still crossed, the
-    segments still alive (uint8) and the rays cast."""
-    alive = np.ones(len(lines.u0), np.uint8)
+    (``out[f]`` = its analytic solid angle or 0), by `_decide_whole`. Returns the faces
+    that segments cross and the rays cast."""
     state = np.zeros(len(geo.tri), np.int8)  # +1 seen wholly, -1 hidden wholly, 0 not known
     shown = None if image is None else image[1] > 0
-    rays = 0
-    for _ in range(_PRUNE_ROUNDS + 1):
-        flag, outside, _, centre = _classify(
-            view, lines, alive, geo.tri, faces, faces, geo, shown, pixels, threads
-        )
-        flag |= geo.tied[faces]
-        plain = ~outside & ~flag
-        rays += _decide_whole(
-            scene, view, geo, lines, faces[plain], centre[plain], shown, state, threads
-        )
-        seen = faces[plain][state[faces[plain]] > 0]
-        out[seen] = _solid_angles(geo.tri[seen], view.eye)
-        faces = faces[~outside & flag]
-        dead = _hidden_segments(lines, state < 0) & (alive > 0)
-        if not dead.any() or not len(faces):
-            break
-        alive[dead] = 0
-    return faces, alive, rays
+    flag, outside, _, centre = _classify(
+        view, lines, geo.tri, faces, faces, geo, shown, pixels, threads
+    )
+    flag |= geo.tied[faces]
+    plain = ~outside & ~flag
+    rays = _decide_whole(
+        scene, view, geo, lines, faces[plain], centre[plain], shown, state, threads
+    )
+    seen = faces[plain][state[faces[plain]] > 0]
+    out[seen] = _solid_angles(geo.tri[seen], view.eye)
+    return faces[~outside & flag], rays
 
 
 def _decide_whole(
@@ -753,7 +708,6 @@ def _subdivide(
     view: _View,
     geo: Geometry,
     lines: _Contours,
-    alive: np.ndarray,
     face: Int[np.ndarray, " c"],
     threads: int,
     fine: Float[np.ndarray, " faces"],
@@ -761,7 +715,7 @@ def _subdivide(
     ids: Int[np.ndarray, "r r"] | None = None,
 ) -> int:
     """Add to ``fine`` the visible solid angles of the crossed faces ``face``, cut by
-    midpoint subdivision wherever an ``alive`` segment crosses a piece longer than
+    midpoint subdivision wherever a segment crosses a piece longer than
     `PIECE` cells, and to ``coarse`` the same one level coarser (module docstring);
     returns the rays cast. Each leaf is seen at one point: its centroid, by a ray, or if
     no segment crosses it a pixel centre of the item buffer ``ids`` that it holds (the
@@ -774,7 +728,7 @@ def _subdivide(
         kf = np.repeat(face, 4)
         level += 1
         split, _, size, centre = _classify(
-            view, lines, alive, kids, np.arange(len(kf)), kf, geo,
+            view, lines, kids, np.arange(len(kf)), kf, geo,
             np.zeros(len(geo.tri), bool), pixels, threads, min_size=PIECE,
         )  # fmt: skip
         split |= geo.tied[kf] & (level < TIED_LEVELS)

@@ -177,7 +177,6 @@ def classify(
     sv1,
     p0,
     p1,
-    alive,
     normal,
     offset,
     shown,
@@ -193,8 +192,8 @@ def classify(
     unit of the image plane at depth 1, one cell of margin, the image spanning
     [1, grid + 1]; `cell_lists` buckets the segments by ``bucket`` x ``bucket`` cells,
     ``table`` is their `bucket_table`); ``flag[k]`` = 1 if a corner is within ``near`` of
-    the eye plane or behind it, or a contour segment (``alive``) not wholly beyond the
-    face's plane (``normal``, ``offset`` by face) crosses its interior (`_crosses`);
+    the eye plane or behind it, or a contour segment not wholly beyond the face's plane
+    (``normal``, ``offset`` by face) crosses its interior (`_crosses`);
     ``outside[k]`` = 1 if it lies wholly outside the image; ``size[k]`` its longest
     projected edge in cells (inf if it reaches behind the eye); and, if ``img_scale`` > 0,
     ``centre[k]`` = 1 + the flat index of a pixel centre of the image (``img_scale`` pixels
@@ -259,7 +258,7 @@ def classify(
             found = _any_crossing(
                 k, f, ax, ay, bx, by, cx, cy, s, lab, lbc, lca, umin, umax, vmin, vmax,
                 r0, r1, c0, c1, cols, start, segs, box, su0, sv0, su1, sv1, slen, p0, p1,
-                alive, normal, offset, target, depth, forward,
+                normal, offset, target, depth, forward,
             )  # fmt: skip
         flag[k] = 1 if found else 0
         if img_scale > 0 and not found and size[k] > min_size and not shown[f]:
@@ -279,9 +278,9 @@ def classify(
 def _any_crossing(
     k, f, ax, ay, bx, by, cx, cy, s, lab, lbc, lca, umin, umax, vmin, vmax,
     r0, r1, c0, c1, cols, start, segs, box, su0, sv0, su1, sv1, slen, p0, p1,
-    alive, normal, offset, target, depth, forward,
+    normal, offset, target, depth, forward,
 ):  # fmt: skip
-    """Whether an ``alive`` segment of the buckets [r0, r1] x [c0, c1], not wholly beyond
+    """Whether a segment of the buckets [r0, r1] x [c0, c1], not wholly beyond
     the plane of face ``f``, crosses the triangle (`classify`; a segment in several of
     the buckets may be tested more than once)."""
     n_t = normal[f, 0] * target[0] + normal[f, 1] * target[1] + normal[f, 2] * target[2]
@@ -300,8 +299,6 @@ def _any_crossing(
                 if box[j, 3] <= vmin or box[j, 2] >= vmax:
                     continue
                 g = segs[j]
-                if not alive[g]:
-                    continue
                 if _behind_side(p0[g], p1[g], normal, offset, eye_side, f, tol):
                     continue
                 if _crosses(

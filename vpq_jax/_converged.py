@@ -373,20 +373,6 @@ class _View:
         w = camera.forward
         return _View(e, camera.right, camera.up, w, half, skip, fits, t, depth)
 
-    def relative(self, p: Float[np.ndarray, "*n 3"]) -> Float[np.ndarray, "*n 3"]:
-        """p - e in the camera's basis (right, up, forward), from p - t: no large term
-        cancels for a far eye."""
-        rel = p - self.target
-        return np.stack([rel @ self.right, rel @ self.up, rel @ self.forward + self.depth], axis=-1)
-
-    def project(self, p: Float[np.ndarray, "*n 3"]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Image-plane coordinates in cells of the `GRID` (u right, v down, [0, GRID] over
-        the image) and the depth along the forward axis."""
-        x, y, depth = np.moveaxis(self.relative(p), -1, 0)
-        safe = np.where(depth > _NEAR, depth, 1.0)
-        s = GRID / (2.0 * self.half)
-        return (x / safe) * s + GRID / 2, GRID / 2 - (y / safe) * s, depth
-
 
 @dataclasses.dataclass(frozen=True)
 class _Contours:
@@ -412,40 +398,25 @@ def _contours(geo: Geometry, view: _View, side: Float[np.ndarray, " faces"]) -> 
     non-manifold edges, curves where surfaces cross, and the image's border."""
     from . import _converged_numba as kern
 
-    a, b = geo.pair[:, 0], geo.pair[:, 1]
-    flips = np.sign(side[a]) != np.sign(side[b])
+    flips = kern.flipped(geo.pair[:, 0], geo.pair[:, 1], side)
     ends = np.concatenate([geo.pair_ends[flips], geo.fixed, geo.crossings])
-    u0, v0, u1, v1, keep = _clip_near(view, ends[:, 0], ends[:, 1])
+    cut, keep = kern.project_segments(
+        np.ascontiguousarray(ends[:, 0]), np.ascontiguousarray(ends[:, 1]), view.target,
+        view.depth, view.right, view.up, view.forward, GRID / (2.0 * view.half), GRID, _NEAR,
+    )  # fmt: skip
     far = view.eye + 4.0 * view.forward  # the border lies nowhere: never behind a face
     p0 = np.concatenate([ends[keep, 0], np.repeat(view.eye[None], 4, axis=0)])
     p1 = np.concatenate([ends[keep, 1], np.repeat(far[None], 4, axis=0)])
     n = GRID + 2.0
     lo, hi = 1.0, GRID + 1.0  # the image's border, in mask cells
     border = np.array([[lo, lo, hi, lo], [hi, lo, hi, hi], [hi, hi, lo, hi], [lo, hi, lo, lo]])
-    u0, v0, u1, v1 = (
-        np.concatenate([x + 1.0, border[:, k]]) for k, x in enumerate((u0, v0, u1, v1))
-    )
+    u0, v0, u1, v1 = np.concatenate([cut, border.T], axis=1)
     cells = -(-int(n) // BUCKET)
     start, segs = kern.cell_lists(u0 / BUCKET, v0 / BUCKET, u1 / BUCKET, v1 / BUCKET, cells, cells)
     table = kern.bucket_table(start, cells)
-    smooth = ~flips & geo.oriented
+    smooth = geo.oriented.copy()
+    smooth[flips] = False
     return _Contours(u0, v0, u1, v1, start, segs, p0, p1, table, smooth)
-
-
-def _clip_near(view: _View, p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Project segments pq, cut where they pass behind the eye: (u0, v0, u1, v1) of those
-    that do not lie wholly behind it, and which those are."""
-    dp, dq = view.relative(p)[:, 2], view.relative(q)[:, 2]
-    keep = (dp > _NEAR) | (dq > _NEAR)
-    p, q, dp, dq = p[keep], q[keep], dp[keep], dq[keep]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        s = np.clip((2.0 * _NEAR - dp) / (dq - dp), 0.0, 1.0)[:, None]  # depth 2 _NEAR there
-    cut = p + s * (q - p)
-    p = np.where((dp <= _NEAR)[:, None], cut, p)
-    q = np.where((dq <= _NEAR)[:, None], cut, q)
-    u0, v0, _ = view.project(p)
-    u1, v1, _ = view.project(q)
-    return u0, v0, u1, v1, keep
 
 
 def _classify(

@@ -108,6 +108,65 @@ def cell_lists(u0, v0, u1, v1, rows, cols):
 
 
 @nb.njit(cache=True, nogil=True, inline="always")
+def _camera(px, py, pz, target, depth, right, up, forward):
+    """p - e in the camera's basis (right, up, forward) for the eye e = target - depth
+    forward, formed as (p - target) + depth forward: no large terms for a far eye."""
+    x, y, z = px - target[0], py - target[1], pz - target[2]
+    return (
+        x * right[0] + y * right[1] + z * right[2],
+        x * up[0] + y * up[1] + z * up[2],
+        x * forward[0] + y * forward[1] + z * forward[2] + depth,
+    )
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def _cells(x, y, d, scale, grid):
+    """Mask cells (u right, v down, one cell of margin: the image spans [1, grid + 1]) of
+    the camera-frame point (x, y, d), ``scale`` cells per unit of the plane at depth 1."""
+    return x / d * scale + grid / 2 + 1.0, grid / 2 + 1.0 - y / d * scale
+
+
+@nb.njit(cache=True, nogil=True)
+def flipped(a, b, side):
+    """The indices k where ``side[a[k]]`` and ``side[b[k]]`` differ in sign (np.sign)."""
+    out = np.empty(len(a), np.int64)
+    n = 0
+    for k in range(len(a)):
+        if np.sign(side[a[k]]) != np.sign(side[b[k]]):
+            out[n] = k
+            n += 1
+    return out[:n]
+
+
+@nb.njit(cache=True, nogil=True)
+def project_segments(p, q, target, depth, right, up, forward, scale, grid, near):
+    """Segments p[k]-q[k] in mask cells (`_cells`), cut where they pass within ``near``
+    of the eye plane (at depth 2 near): (u0, v0, u1, v1) of those not wholly behind it,
+    and which those are."""
+    n = p.shape[0]
+    keep = np.zeros(n, np.bool_)
+    out = np.empty((4, n))
+    m = 0
+    for k in range(n):
+        px, py, dp = _camera(p[k, 0], p[k, 1], p[k, 2], target, depth, right, up, forward)
+        qx, qy, dq = _camera(q[k, 0], q[k, 1], q[k, 2], target, depth, right, up, forward)
+        if dp <= near and dq <= near:
+            continue
+        keep[k] = True
+        if dp <= near or dq <= near:
+            s = min(max((2.0 * near - dp) / (dq - dp), 0.0), 1.0)
+            cx, cy, cd = px + s * (qx - px), py + s * (qy - py), dp + s * (dq - dp)
+            if dp <= near:
+                px, py, dp = cx, cy, cd
+            else:
+                qx, qy, dq = cx, cy, cd
+        out[0, m], out[1, m] = _cells(px, py, dp, scale, grid)
+        out[2, m], out[3, m] = _cells(qx, qy, dq, scale, grid)
+        m += 1
+    return out[:, :m], keep
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
 def _side(px, py, qx, qy, x, y):
     """Twice the signed area of (p, q, x): > 0 with x left of p->q."""
     return (qx - px) * (y - py) - (qy - py) * (x - px)
@@ -219,15 +278,13 @@ def classify(
         centre[k] = 0
         behind = False
         for j in range(3):
-            x = tri[t, j, 0] - target[0]  # p - e = (p - t) + depth w: exact for a far eye
-            y = tri[t, j, 1] - target[1]
-            z = tri[t, j, 2] - target[2]
-            d = x * forward[0] + y * forward[1] + z * forward[2] + depth
+            x, y, d = _camera(
+                tri[t, j, 0], tri[t, j, 1], tri[t, j, 2], target, depth, right, up, forward
+            )
             if d <= near:
                 behind = True
                 d = 1.0
-            uu[j] = (x * right[0] + y * right[1] + z * right[2]) / d * scale + grid / 2 + 1.0
-            vv[j] = grid / 2 + 1.0 - (x * up[0] + y * up[1] + z * up[2]) / d * scale
+            uu[j], vv[j] = _cells(x, y, d, scale, grid)
         if behind:
             flag[k] = 1
             size[k] = np.inf
@@ -378,10 +435,7 @@ def rays_to(tri, which, target, depth, right, up, forward, skip, half, fits, nea
         px = (tri[t, 0, 0] + tri[t, 1, 0] + tri[t, 2, 0]) / 3.0
         py = (tri[t, 0, 1] + tri[t, 1, 1] + tri[t, 2, 1]) / 3.0
         pz = (tri[t, 0, 2] + tri[t, 1, 2] + tri[t, 2, 2]) / 3.0
-        rx, ry, rz = px - target[0], py - target[1], pz - target[2]
-        cx = rx * right[0] + ry * right[1] + rz * right[2]
-        cy = rx * up[0] + ry * up[1] + rz * up[2]
-        cz = rx * forward[0] + ry * forward[1] + rz * forward[2] + depth
+        cx, cy, cz = _camera(px, py, pz, target, depth, right, up, forward)
         dist = np.sqrt(cx * cx + cy * cy + cz * cz)
         ux = (cx * right[0] + cy * up[0] + cz * forward[0]) / dist
         uy = (cx * right[1] + cy * up[1] + cz * forward[1]) / dist

@@ -153,11 +153,13 @@ def test_kernel_measures_and_derivatives_match_float64_jax(case):
     eyes = mesh.center + dist * dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
     e32, e64 = jnp.asarray(eyes, jnp.float32), jnp.asarray(eyes, jnp.float64)
     val = eqx.filter_jit(jax.vmap(f_kernel, in_axes=(0, None)))(e32, model)
-    ref = jax.vmap(f_jax, in_axes=(0, None))(e64, ref_model)
+    # the float64 reference under jit as well (op by op it took most of the test's time)
+    reference = eqx.filter_jit(jax.vmap(jax.value_and_grad(f_jax), in_axes=(0, None)))
+    ref, ref_g = reference(e64, ref_model)
+    ref_g = np.asarray(ref_g)
     np.testing.assert_allclose(np.asarray(val), np.asarray(ref), rtol=3e-5, atol=1e-5)
     jac = eqx.filter_jit(jax.vmap(jax.jacfwd(f_kernel), in_axes=(0, None)))(e32, model)
     grad = eqx.filter_jit(jax.vmap(jax.grad(f_kernel), in_axes=(0, None)))(e32, model)
-    ref_g = np.asarray(jax.vmap(jax.grad(f_jax), in_axes=(0, None))(e64, ref_model))
     scale = np.abs(ref_g).max()
     np.testing.assert_allclose(np.asarray(jac), ref_g, atol=2e-4 * scale)
     np.testing.assert_allclose(np.asarray(grad), ref_g, atol=2e-4 * scale)
@@ -174,6 +176,8 @@ def test_host_model_sums_and_derivatives_match_float64_jax(case):
     weights and their derivatives in numpy, both kernels with their analytic derivatives,
     chained; what `best_view`'s search optimises) against the JAX measures of the float64
     model: values, forward-mode Jacobians and reverse-mode gradients, under jit and vmap."""
+    import equinox as eqx
+
     from vpq_jax import _kernel_jax
     from vpq_jax._soft import finish, pixel_scale
 
@@ -205,11 +209,13 @@ def test_host_model_sums_and_derivatives_match_float64_jax(case):
     eyes = mesh.center + dist * dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
     e32, e64 = jnp.asarray(eyes, jnp.float32), jnp.asarray(eyes, jnp.float64)
     val = jax.jit(jax.vmap(f_host))(e32)
-    ref = jax.vmap(f_jax, in_axes=(0, None))(e64, ref_model)
+    # the float64 reference under jit as well (op by op it took most of the test's time)
+    reference = eqx.filter_jit(jax.vmap(jax.value_and_grad(f_jax), in_axes=(0, None)))
+    ref, ref_g = reference(e64, ref_model)
+    ref_g = np.asarray(ref_g)
     np.testing.assert_allclose(np.asarray(val), np.asarray(ref), rtol=3e-5, atol=1e-5)
     jac = jax.jit(jax.vmap(jax.jacfwd(f_host)))(e32)
     grad = jax.jit(jax.vmap(jax.grad(f_host)))(e32)
-    ref_g = np.asarray(jax.vmap(jax.grad(f_jax), in_axes=(0, None))(e64, ref_model))
     scale = np.abs(ref_g).max()
     np.testing.assert_allclose(np.asarray(jac), ref_g, atol=2e-4 * scale)
     np.testing.assert_allclose(np.asarray(grad), ref_g, atol=2e-4 * scale)

@@ -126,9 +126,8 @@ def boxes():
 def test_keyframes_are_honoured_and_frames_stay_in_the_shell(boxes):
     c, r = boxes.center, boxes.radius
     kf = c + r * np.array([[2.0, 0.0, 0.0], [0.0, 1.6, 0.0], [0.0, 0.0, -1.8]])
-    path = vq.camera_path(
-        boxes, keyframes=kf, frames=40, distance=(1.5, 2.2), exact=False, max_steps=60
-    )
+    # the default max_steps, a static argument: the box paths share compiled optimisers
+    path = vq.camera_path(boxes, keyframes=kf, frames=40, distance=(1.5, 2.2), exact=False)
     np.testing.assert_array_equal(path.eyes[path.key_frames], kf)  # exactly, in order
     assert list(path.key_frames) == sorted(path.key_frames)
     assert path.fixed.sum() == 3
@@ -187,7 +186,7 @@ def test_exact_frames_are_converged_with_error_bars(boxes):
     views = boxes.center + 3 * boxes.radius * unit(
         np.array([[1, 0, 0.2], [0, 1, -0.3], [-1, 0, 0.4], [0, -1, 0.0]])
     )
-    path = vq.camera_path(boxes, views=views, frames=40, max_steps=5)  # shapes as above
+    path = vq.camera_path(boxes, views=views, frames=40)
     for k in ("kl", "entropy", "entropy_background"):
         err = path.exact[f"{k}_error"]
         assert err.shape == (40,) and np.all(np.isfinite(err)) and np.all(err > 0), k

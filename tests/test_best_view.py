@@ -142,7 +142,7 @@ def test_two_boxes_beat_the_exact_sweep(two_boxes) -> None:
     (within 0.5 % of the range), and does not look along the row of boxes."""
     mesh, model = two_boxes
     eyes = vq.viewpoints(mesh, vq.sphere_points(642))
-    sweep = vq.exact_sweep(mesh, eyes, resolution=256)
+    sweep = vq.exact_sweep(mesh, eyes, resolution=256, errors=False)  # values only
     for measure in ("kl", "entropy"):
         res = vq.best_view(mesh, measure, model=model, resolution=256)
         v = sweep[measure]

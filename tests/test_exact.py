@@ -161,8 +161,8 @@ def test_discretisation_claim_of_the_paper():
     uniform = vq.load_mesh(split_cube((1,) * 6))
     split = vq.load_mesh(split_cube((4, 1, 1, 1, 1, 1)))
     eyes = vq.viewpoints(uniform, vq.sphere_points(162, "icosphere"))
-    a = vq.exact_sweep(uniform, eyes, resolution=128)
-    b = vq.exact_sweep(split, eyes, resolution=128)
+    a = vq.exact_sweep(uniform, eyes, resolution=128, errors=False)  # values only
+    b = vq.exact_sweep(split, eyes, resolution=128, errors=False)
     rho = {k: spearmanr(a[k], b[k])[0] for k in ("kl", "entropy", "heuristic")}
     assert rho["kl"] >= 0.98, rho
     assert rho["entropy"] < 0.8, rho

@@ -13,6 +13,39 @@ os.environ.setdefault("VPQ_COMPILATION_CACHE", "0")
 
 SHARED_MESHES = Path(__file__).resolve().parents[2] / "shared" / "meshes"
 
+# Scheduling. The suite runs under pytest-xdist with --dist loadfile (pyproject addopts):
+# each file is a unit that one worker runs. By default xdist hands out the files with the
+# most tests first; the notebooks' file has 12 tests but takes ~5 minutes on 2 cores, so it
+# started among the last and ran alone at the end of the run. Instead the files are handed
+# out in collection order, arranged here with the slowest first (longest processing time
+# first), then the others in their usual order. Ranked by a 2-worker run's per-file totals;
+# a stale ranking costs only balance, never a test.
+SLOW_FILES_FIRST = (
+    "test_notebooks.py",
+    "test_batch.py",
+    "test_path.py",
+    "test_best_view.py",
+    "test_kernel.py",
+    "test_empty_views.py",
+    "test_soft.py",
+    "test_cli.py",
+    "test_select.py",
+    "test_cli_path.py",
+    "test_hostile.py",
+    "test_converged.py",
+)
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    if hasattr(config.option, "loadscopereorder"):  # xdist: keep the order below
+        config.option.loadscopereorder = False
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    rank = {name: i for i, name in enumerate(SLOW_FILES_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable
+
+
 # Tolerances per dtype (jax-md `test_util.py` style): absolute tolerance for O(1) values.
 TOL = {np.dtype(np.float32): 1e-5, np.dtype(np.float64): 1e-12}
 

@@ -99,8 +99,12 @@ def test_gradients_finite_including_edge_on_views(scene_mesh):
     # add eyes in the planes of the boxes' faces: faces exactly edge-on
     dirs[:6] = [[1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 0], [0, 1, 1], [1, 0, 1]]
     eyes = jnp.asarray(vq.viewpoints(scene_mesh, dirs), jnp.float32)
-    for name in ("kl", "entropy", "entropy_background", "heuristic"):
-        g = jax.jit(jax.vmap(jax.grad(lambda e, n=name: model.measure(e, n))))(eyes)
+    names = ("kl", "entropy", "entropy_background", "heuristic")
+
+    def grads(e):  # each measure's own gradient, in one jitted program
+        return [jax.grad(lambda x, n=n: model.measure(x, n))(e) for n in names]
+
+    for name, g in zip(names, jax.jit(jax.vmap(grads))(eyes), strict=True):
         assert np.all(np.isfinite(np.asarray(g))), name
 
 

@@ -24,8 +24,8 @@ SLOW_FILES_FIRST = (
     "test_notebooks.py",
     "test_batch.py",
     "test_path.py",
-    "test_best_view.py",
     "test_kernel.py",
+    "test_best_view.py",
     "test_empty_views.py",
     "test_soft.py",
     "test_cli.py",
@@ -33,6 +33,7 @@ SLOW_FILES_FIRST = (
     "test_cli_path.py",
     "test_hostile.py",
     "test_converged.py",
+    "test_memory.py",
 )
 
 

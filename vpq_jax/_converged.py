@@ -610,18 +610,15 @@ def _whole_faces(
     """Decide the ``faces`` that no contour segment crosses, seen wholly or not at all
     (``out[f]`` = its analytic solid angle or 0), by `_decide_whole`. Returns the faces
     that segments cross and the rays cast."""
-    state = np.zeros(len(geo.tri), np.int8)  # +1 seen wholly, -1 hidden wholly, 0 not known
     shown = None if image is None else image[1] > 0
     flag, outside, _, centre = _classify(
         view, lines, geo.tri, faces, faces, geo, shown, pixels, threads
     )
     flag |= geo.tied[faces]
     plain = ~outside & ~flag
-    rays = _decide_whole(
-        scene, view, geo, lines, faces[plain], centre[plain], shown, state, threads
-    )
-    seen = faces[plain][state[faces[plain]] > 0]
-    out[seen] = _solid_angles(geo.tri[seen], view.eye)
+    whole = faces[plain]
+    seen, rays = _decide_whole(scene, view, geo, lines, whole, centre[plain], shown, threads)
+    out[whole[seen]] = _solid_angles(geo.tri[whole[seen]], view.eye)
     return faces[~outside & flag], rays
 
 
@@ -630,48 +627,47 @@ def _decide_whole(
     view: _View,
     geo: Geometry,
     lines: _Contours,
-    new: Int[np.ndarray, " n"],
+    whole: Int[np.ndarray, " n"],
     centre: Int[np.ndarray, " n"],
     shown: Bool[np.ndarray, " faces"] | None,
-    state: Int[np.ndarray, " faces"],
     threads: int,
-) -> int:
-    """Set ``state`` (+1 seen, -1 hidden) of the faces ``new`` that no contour crosses
-    (``centre``: a pixel centre each holds, or -1); returns the rays cast. Each one is
-    seen wholly or not at all, and so is each group of such faces joined by edges that are
-    no contour (``lines.smooth``): visibility changes
-    only across a contour. A group takes the word of the item buffer, where a pixel shows
-    one of its faces (seen) or a pixel centre inside one shows another face (hidden), else
-    of one ray at a member's centroid; a group where the item buffer says both (rounding
-    at a contour it does not resolve) is decided face by face."""
+) -> tuple[Bool[np.ndarray, " n"], int]:
+    """Whether the eye sees each of the faces ``whole`` that no contour crosses
+    (``centre``: a pixel centre each holds, or -1), and the rays cast. Each one is seen
+    wholly or not at all, and so is each group of such faces joined by edges that are no
+    contour (``lines.smooth``): visibility changes only across a contour. A group takes
+    the word of the item buffer, where a pixel shows one of its faces (seen) or a pixel
+    centre inside one shows another face (hidden), else of one ray at a member's
+    centroid; a group where the item buffer says both (rounding at a contour it does not
+    resolve) is decided face by face."""
     from . import _converged_numba as kern
 
     n = len(geo.tri)
-    word = state.copy()  # what is known of each face: earlier decisions, the item buffer
+    word = np.zeros(n, np.int8)  # what the item buffer says of each face
     if shown is not None:
-        word[new[centre >= 0]] = -1
-        word[new[shown[new]]] = 1
-    known = state != 0
-    known[new] = True
+        word[whole[centre >= 0]] = -1
+        word[whole[shown[whole]]] = 1
+    known = np.zeros(n, bool)
+    known[whole] = True
     a, b = geo.pair[:, 0], geo.pair[:, 1]
     join = lines.smooth & known[a] & known[b]
     group = kern.groups(a[join], b[join], n)
     says_seen = np.bincount(group, weights=word > 0, minlength=n) > 0
     says_hidden = np.bincount(group, weights=word < 0, minlength=n) > 0
-    g = group[new]
+    g = group[whole]
     split = says_seen[g] & says_hidden[g]
-    decided = np.where(says_seen[g], 1, np.where(says_hidden[g], -1, 0)).astype(np.int8)
-    decided[split] = word[new[split]]
-    state[new] = decided
-    alone = new[split & (decided == 0)]  # a ray each
-    free = new[~split & (decided == 0)]  # a ray a group
-    _, first = np.unique(group[free], return_index=True)
+    state = np.where(says_seen[g], 1, np.where(says_hidden[g], -1, 0)).astype(np.int8)
+    state[split] = word[whole[split]]
+    alone = np.flatnonzero(split & (state == 0))  # a ray each
+    free = np.flatnonzero(~split & (state == 0))  # a ray a group
+    _, first = np.unique(g[free], return_index=True)
     asked = np.concatenate([alone, free[first]])
-    state[asked] = np.where(_visible(scene, view, geo.tri, asked, asked, threads, geo.rep), 1, -1)
+    ray = _visible(scene, view, geo.tri, whole[asked], whole[asked], threads, geo.rep)
+    state[asked] = np.where(ray, 1, -1)
     by_group = np.zeros(n, np.int8)
-    by_group[group[free[first]]] = state[free[first]]
-    state[free] = by_group[group[free]]
-    return len(asked)
+    by_group[g[free[first]]] = state[free[first]]
+    state[free] = by_group[g[free]]
+    return state > 0, len(asked)
 
 
 def _subdivide(

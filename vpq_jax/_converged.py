@@ -388,6 +388,8 @@ class _Contours:
     p0: np.ndarray  # (m, 3) the segments' ends in the bounding-sphere frame
     p1: np.ndarray
     table: np.ndarray  # `_converged_numba.bucket_table` of the buckets
+    box: np.ndarray  # (entries, 4) u and v ranges of each entry's segment, in bucket order
+    length: np.ndarray  # (m,) each segment's length in cells
     # per pair of `Geometry.pair`: no contour (two faces turned the same way, wound alike)
     smooth: np.ndarray
 
@@ -414,9 +416,13 @@ def _contours(geo: Geometry, view: _View, side: Float[np.ndarray, " faces"]) -> 
     cells = -(-int(n) // BUCKET)
     start, segs = kern.cell_lists(u0 / BUCKET, v0 / BUCKET, u1 / BUCKET, v1 / BUCKET, cells, cells)
     table = kern.bucket_table(start, cells)
+    box = np.stack(
+        [np.minimum(u0, u1), np.maximum(u0, u1), np.minimum(v0, v1), np.maximum(v0, v1)], axis=1
+    )[segs]
+    length = np.sqrt((u1 - u0) ** 2 + (v1 - v0) ** 2)
     smooth = geo.oriented.copy()
     smooth[flips] = False
-    return _Contours(u0, v0, u1, v1, start, segs, p0, p1, table, smooth)
+    return _Contours(u0, v0, u1, v1, start, segs, p0, p1, table, box, length, smooth)
 
 
 def _classify(
@@ -449,7 +455,8 @@ def _classify(
     fixed = (
         view.target, view.depth, view.right, view.up, view.forward,
         GRID / (2.0 * view.half), _NEAR, GRID, BUCKET,
-        lines.start, lines.segs, lines.table, lines.u0, lines.v0, lines.u1, lines.v1,
+        lines.start, lines.segs, lines.table, lines.box, lines.length,
+        lines.u0, lines.v0, lines.u1, lines.v1,
         lines.p0, lines.p1, geo.normal, geo.offset, shown, image / GRID, min_size,
     )  # fmt: skip
 

@@ -230,6 +230,8 @@ def classify(
     start,
     segs,
     table,
+    box,
+    slen,
     su0,
     sv0,
     su1,
@@ -250,7 +252,8 @@ def classify(
     face ``owner[k]``): project it into mask cells (u right, v down; ``scale`` cells per
     unit of the image plane at depth 1, one cell of margin, the image spanning
     [1, grid + 1]; `cell_lists` buckets the segments by ``bucket`` x ``bucket`` cells,
-    ``table`` is their `bucket_table`); ``flag[k]`` = 1 if a corner is within ``near`` of
+    ``table`` is their `bucket_table`, ``box`` each entry's segment's u and v ranges in
+    bucket order, ``slen`` each segment's length); ``flag[k]`` = 1 if a corner is within ``near`` of
     the eye plane or behind it, or a contour segment not wholly beyond the face's plane
     (``normal``, ``offset`` by face) crosses its interior (`_crosses`);
     ``outside[k]`` = 1 if it lies wholly outside the image; ``size[k]`` its longest
@@ -264,12 +267,6 @@ def classify(
     rows = (len(start) - 1) // cols
     uu = np.empty(3)
     vv = np.empty(3)
-    box = np.empty((len(segs), 4))  # per entry: its segment's u, v ranges
-    for j in range(len(segs)):
-        g = segs[j]
-        box[j, 0], box[j, 1] = min(su0[g], su1[g]), max(su0[g], su1[g])
-        box[j, 2], box[j, 3] = min(sv0[g], sv1[g]), max(sv0[g], sv1[g])
-    slen = np.sqrt((su1 - su0) ** 2 + (sv1 - sv0) ** 2)
     for k in range(which.shape[0]):
         t = which[k]
         f = owner[k]
@@ -313,7 +310,7 @@ def classify(
             table[r1 + 1, c1 + 1] - table[r0, c1 + 1] - table[r1 + 1, c0] + table[r0, c0] > 0
         ):
             found = _any_crossing(
-                k, f, ax, ay, bx, by, cx, cy, s, lab, lbc, lca, umin, umax, vmin, vmax,
+                f, ax, ay, bx, by, cx, cy, s, lab, lbc, lca, umin, umax, vmin, vmax,
                 r0, r1, c0, c1, cols, start, segs, box, su0, sv0, su1, sv1, slen, p0, p1,
                 normal, offset, target, depth, forward,
             )  # fmt: skip
@@ -333,7 +330,7 @@ def classify(
 
 @nb.njit(cache=True, nogil=True)
 def _any_crossing(
-    k, f, ax, ay, bx, by, cx, cy, s, lab, lbc, lca, umin, umax, vmin, vmax,
+    f, ax, ay, bx, by, cx, cy, s, lab, lbc, lca, umin, umax, vmin, vmax,
     r0, r1, c0, c1, cols, start, segs, box, su0, sv0, su1, sv1, slen, p0, p1,
     normal, offset, target, depth, forward,
 ):  # fmt: skip

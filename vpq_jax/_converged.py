@@ -55,7 +55,7 @@ from jaxtyping import Bool, Float, Int
 from ._camera import Camera
 from ._constants import tol
 from ._mesh import Mesh
-from ._raycast import MARGIN, TILE_RAYS, facing_copy, first_copies, merge_vertices, run_all
+from ._raycast import MARGIN, TILE_RAYS, facing_copy, first_copies, planes, run_all
 
 GRID = 1024  # cells a side of the image plane's grid
 BUCKET = 4  # segments are listed by squares of BUCKET x BUCKET cells
@@ -74,23 +74,23 @@ class Geometry:
     """A mesh's float64 triangles in the bounding-sphere frame and its edges, for
     `converged_angles` (built once per mesh)."""
 
-    def __init__(self, mesh: Mesh):
+    def __init__(self, mesh: Mesh, merged: tuple[np.ndarray, np.ndarray]):
+        """``merged``: the mesh's `_raycast.merge_vertices`."""
         self.tri = mesh.local(mesh.triangles)  # (F, 3, 3)
-        v0, v1, v2 = self.tri[:, 0], self.tri[:, 1], self.tri[:, 2]
-        self.normal = np.cross(v1 - v0, v2 - v0)  # 2 A n
+        self.normal, _ = planes(self.tri)  # 2 A n
         self.normal[mesh.degenerate] = 0.0
-        self.offset = np.einsum("ij,ij->i", self.normal, v0)
+        self.offset = np.einsum("ij,ij->i", self.normal, self.tri[:, 0])
         self.centroid = self.tri.mean(axis=1)
         self.live = ~mesh.degenerate
-        self._edges(mesh)
+        self._edges(mesh, merged)
         self.crossings = np.zeros((0, 2, 3))  # set from `find_crossings`
         self.tied = np.zeros(mesh.num_faces, bool)  # set from `find_ties`
 
-    def _edges(self, mesh: Mesh) -> None:
+    def _edges(self, mesh: Mesh, merged: tuple[np.ndarray, np.ndarray]) -> None:
         """Edges by merged vertex position: pairs of faces that share one (``pair``,
         (E, 2)), and the endpoints of every edge that is always a contour (boundary or
         non-manifold: ``fixed``, (B, 2, 3))."""
-        corner, vpos = merge_vertices(mesh)
+        corner, vpos = merged
         self.corner = corner  # (F, 3) merged vertex of each corner
         self.rep = first_copies(corner)
         self.own = self.rep == np.arange(mesh.num_faces)  # the first of its copies
@@ -147,10 +147,11 @@ class Geometry:
         return sign[comp].astype(np.int64)
 
 
-def build_geometry(mesh: Mesh, scene) -> Geometry:
-    """The `Geometry` of ``mesh`` with its crossing curves and coinciding faces, found with
-    ``scene`` (the committed Embree scene of ``mesh`` in the bounding-sphere frame)."""
-    geo = Geometry(mesh)
+def build_geometry(mesh: Mesh, scene, merged: tuple[np.ndarray, np.ndarray]) -> Geometry:
+    """The `Geometry` of ``mesh`` (its vertices ``merged`` by `_raycast.merge_vertices`)
+    with its crossing curves and coinciding faces, found with ``scene`` (the committed
+    Embree scene of ``mesh`` in the bounding-sphere frame)."""
+    geo = Geometry(mesh, merged)
     geo.crossings = find_crossings(geo, scene)
     geo.tied = find_ties(geo)
     return geo

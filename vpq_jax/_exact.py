@@ -120,17 +120,25 @@ class ExactRenderer:
         self._faces: _raycast.Faces | None = None
         self._geometry: _converged.Geometry | None = None
         self._copies: tuple | None = None
+        self._merged: tuple[np.ndarray, np.ndarray] | None = None
+
+    def merged(self) -> tuple[np.ndarray, np.ndarray]:
+        """The mesh's vertices merged by position (`_raycast.merge_vertices`, found once for
+        the grazing hits, the converged pass and the faces' copies)."""
+        if self._merged is None:
+            self._merged = _raycast.merge_vertices(self.mesh)
+        return self._merged
 
     def faces(self) -> _raycast.Faces:
         """The float64 triangles that grazing hits are re-decided with (built once)."""
         if self._faces is None:
-            self._faces = _raycast.Faces(self.mesh)
+            self._faces = _raycast.Faces(self.merged())
         return self._faces
 
     def geometry(self) -> _converged.Geometry:
         """The float64 triangles and edges of the converged pass (built once)."""
         if self._geometry is None:
-            self._geometry = _converged.build_geometry(self.mesh, self._scene)
+            self._geometry = _converged.build_geometry(self.mesh, self._scene, self.merged())
         return self._geometry
 
     def converged(
@@ -148,13 +156,11 @@ class ExactRenderer:
         face's first copy and the planes (N, N . v0, bounding-sphere frame) of the faces;
         None for one without (found once)."""
         if self._copies is None:
-            rep = _raycast.first_copies(_raycast.merge_vertices(self.mesh)[0])
+            rep = _raycast.first_copies(self.merged()[0])
             if (rep == np.arange(len(rep))).all():
                 self._copies = ()
             else:
-                tri = self.mesh.local(self.mesh.triangles)
-                normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-                self._copies = (rep, normal, np.einsum("ij,ij->i", normal, tri[:, 0]))
+                self._copies = (rep, *_raycast.planes(self.mesh.local(self.mesh.triangles)))
         return self._copies or None
 
     def cast(self, camera: Camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

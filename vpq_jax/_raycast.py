@@ -261,6 +261,13 @@ def merge_vertices(mesh: Mesh) -> tuple[Int[np.ndarray, "faces 3"], Float[np.nda
     return merged.reshape(-1)[inverse.reshape(-1, 3)], unique
 
 
+def planes(tri: Float[np.ndarray, "faces 3 3"]) -> tuple[np.ndarray, np.ndarray]:
+    """Each triangle's plane N . x = offset, N = (v1 - v0) x (v2 - v0) (twice its area
+    times its unit normal, by its winding)."""
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    return normal, np.einsum("ij,ij->i", normal, tri[:, 0])
+
+
 def first_copies(corner: Int[np.ndarray, "faces 3"]) -> Int[np.ndarray, " faces"]:
     """Per face, the smallest index of the faces with the same three (merged) corners, in
     any order and winding (a face modelled twice, once for each side): itself if it has
@@ -311,8 +318,9 @@ class Faces:
     """Float64 triangles of a mesh in the bounding-sphere frame, for re-deciding grazing
     hits: corners, altitudes, and the faces around each vertex (merged by position)."""
 
-    def __init__(self, mesh: Mesh):
-        self.corner, vpos = merge_vertices(mesh)  # (F, 3) merged vertex of each corner
+    def __init__(self, merged: tuple[np.ndarray, np.ndarray]):
+        """``merged``: the mesh's `merge_vertices`."""
+        self.corner, vpos = merged  # (F, 3) merged vertex of each corner
         self.tri = vpos[self.corner]  # (F, 3, 3)
         self.altitude = altitudes(self.tri)
         flat = self.corner.reshape(-1)

@@ -19,7 +19,6 @@ Run: ``python bench/exact_accuracy.py [--views 16] [--meshes DIR] [--only a.obj,
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 import warnings
@@ -30,7 +29,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _common import markdown_table  # noqa: E402
-from exact_reference import DEFAULT_CACHE, MEASURES, key, load_cache, mesh_files  # noqa: E402
+from exact_reference import MEASURES, arguments, chosen_files, key, load_cache  # noqa: E402
 
 import vpq_jax  # noqa: E402
 
@@ -82,19 +81,10 @@ def mesh_rows(mesh: vpq_jax.Mesh, entry: dict) -> tuple[list[list], dict]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--views", type=int, default=16)
-    here = Path(__file__).resolve().parents[2] / "shared" / "meshes"
-    ap.add_argument("--meshes", default=str(here))
-    ap.add_argument("--cache", default=str(DEFAULT_CACHE))
-    ap.add_argument("--only", default=None, help="comma-separated file names")
-    args = ap.parse_args(argv)
+    args = arguments(__doc__.splitlines()[0]).parse_args(argv)
     warnings.simplefilter("ignore")
     cache = load_cache(Path(args.cache))
-    files = mesh_files(Path(args.meshes))
-    if args.only:
-        files = [f for f in files if f.name in args.only.split(",")]
-    files.sort(key=lambda p: p.stat().st_size)
+    files = chosen_files(args)
     rows, pooled = [], {m: {"cover": 0, "n": 0, "bar": []} for m in MEASURES}
     for f in files:
         entry = cache.get(key(f, args.views))

@@ -59,13 +59,21 @@ def sweep_rows(mesh: vpq_jax.Mesh, views: int, repeats: int) -> list[list]:
             t = time.perf_counter()
             vpq_jax.exact_sweep(mesh, eyes, **kw)
             times[name].append(time.perf_counter() - t)
-    t512, tauto = float(np.median(times["512"])), float(np.median(times["auto"]))
-    stage = f"sweep, {views} views"
+    return _rows(f"sweep, {views} views", views, {BASE: times["512"], AUTO: times["auto"]}, 1)
+
+
+BASE, AUTO = "512² item buffer", "auto (converged, errors)"
+
+
+def _rows(stage: str, views: int, times: dict[str, list[float]], digits: int) -> list[list]:
+    """The table rows of one stage: each run's median seconds, per view, and as a ratio to
+    the first run's."""
+    med = {name: float(np.median(t)) for name, t in times.items()}
+    base = next(iter(med.values()))
     return [
-        [stage, "512² item buffer", f"{t512:.1f}", f"{1000 * t512 / views:.0f}", "1.00"],
-        [stage, "auto (converged, errors)", f"{tauto:.1f}",
-         f"{1000 * tauto / views:.0f}", f"{tauto / t512:.2f}"],
-    ]  # fmt: skip
+        [stage, name, f"{t:.{digits}f}", f"{1000 * t / views:.0f}", f"{t / base:.2f}"]
+        for name, t in med.items()
+    ]
 
 
 def rescore_rows(mesh: vpq_jax.Mesh, repeats: int) -> list[list]:
@@ -80,45 +88,30 @@ def rescore_rows(mesh: vpq_jax.Mesh, repeats: int) -> list[list]:
             vpq_jax.view_measures(mesh, vpq_jax.exact_view(mesh, e, resolution=512), errors=False)
         base.append(time.perf_counter() - t)
     n = len(res.candidate_eyes)
-    ta, tb = float(np.median(auto)), float(np.median(base))
-    stage = f"best_view re-score, {n} views"
-    return [
-        [stage, "512² item buffer", f"{tb:.2f}", f"{1000 * tb / n:.0f}", "1.00"],
-        [stage, "auto (converged, errors)", f"{ta:.2f}",
-         f"{1000 * ta / n:.0f}", f"{ta / tb:.2f}"],
-    ]  # fmt: skip
+    return _rows(f"best_view re-score, {n} views", n, {BASE: base, AUTO: auto}, 2)
 
 
-def _cli_seconds(src: Path, mesh: str, views: int, extra: list[str]) -> float:
+def _cli_seconds(src: Path, mesh: str, views: int) -> float:
     """Wall seconds of ``vpq sphere`` run from the code at ``src`` in a fresh process."""
     env = dict(os.environ, PYTHONPATH=str(src))
     code = "import sys; from vpq_jax._cli import main; sys.exit(main())"
     with tempfile.TemporaryDirectory() as out:
         cmd = [sys.executable, "-c", code, "sphere", mesh, "--views", str(views), "--quiet"]
         t = time.perf_counter()
-        subprocess.run(
-            [*cmd, "--out", out, *extra], env=env, check=True, capture_output=True, cwd=out
-        )
+        subprocess.run([*cmd, "--out", out], env=env, check=True, capture_output=True, cwd=out)
         return time.perf_counter() - t
 
 
 def cli_rows(mesh: str, views: int, repeats: int, baseline: Path) -> list[list]:
-    here = Path(__file__).resolve().parents[1]
     runs = {
-        "baseline revision (512², its default)": (baseline, []),
-        "this checkout, auto (converged, errors)": (here, []),
+        "baseline revision (512², its default)": baseline,
+        "this checkout, auto (converged, errors)": Path(__file__).resolve().parents[1],
     }
     times: dict[str, list[float]] = {k: [] for k in runs}
     for _ in range(repeats):
-        for name, (src, extra) in runs.items():
-            times[name].append(_cli_seconds(src, mesh, views, extra))
-    base = float(np.median(times["baseline revision (512², its default)"]))
-    stage = f"vpq sphere --views {views}"
-    return [
-        [stage, name, f"{np.median(t):.1f}", f"{1000 * np.median(t) / views:.0f}",
-         f"{np.median(t) / base:.2f}"]
-        for name, t in times.items()
-    ]  # fmt: skip
+        for name, src in runs.items():
+            times[name].append(_cli_seconds(src, mesh, views))
+    return _rows(f"vpq sphere --views {views}", views, times, 1)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -23,6 +23,7 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+from _common import SHARED_MESHES
 
 import vpq_jax
 
@@ -93,21 +94,30 @@ def save_cache(path: Path, data: dict) -> None:
     os.replace(tmp, path)  # whole or not at all
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def arguments(description: str) -> argparse.ArgumentParser:
+    """The options of this bench and of bench/exact_accuracy.py: views per mesh, the
+    meshes' folder, the cache, and ``--only`` some files."""
+    ap = argparse.ArgumentParser(description=description)
     ap.add_argument("--views", type=int, default=16)
-    here = Path(__file__).resolve().parents[2] / "shared" / "meshes"
-    ap.add_argument("--meshes", default=str(here))
+    ap.add_argument("--meshes", default=str(SHARED_MESHES))
     ap.add_argument("--cache", default=str(DEFAULT_CACHE))
     ap.add_argument("--only", default=None, help="comma-separated file names")
-    args = ap.parse_args(argv)
-    cache = Path(args.cache)
-    warnings.simplefilter("ignore")
+    return ap
+
+
+def chosen_files(args: argparse.Namespace) -> list[Path]:
+    """The mesh files that `arguments` asked for, smallest first."""
     files = mesh_files(Path(args.meshes))
     if args.only:
         files = [f for f in files if f.name in args.only.split(",")]
-    files.sort(key=lambda p: p.stat().st_size)
-    for f in files:
+    return sorted(files, key=lambda p: p.stat().st_size)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = arguments(__doc__.splitlines()[0]).parse_args(argv)
+    cache = Path(args.cache)
+    warnings.simplefilter("ignore")
+    for f in chosen_files(args):
         data = load_cache(cache)
         if key(f, args.views) in data:
             continue

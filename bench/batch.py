@@ -39,7 +39,7 @@ QUICK = 4
 
 
 def mesh_paths(folder: Path, limit: int | None) -> list[str]:
-    from vpq_jax._batch_inputs import expand_inputs
+    from vpq_jax._batch._inputs import expand_inputs
 
     paths = sorted(expand_inputs([folder]).paths, key=lambda p: (os.path.getsize(p), p))
     return paths[:limit] if limit is not None else paths

@@ -65,7 +65,7 @@ def run_mesh(path: Path) -> tuple[list[list], dict]:
     import jax
 
     import vpq_jax as vq
-    from vpq_jax._best_view import build_model
+    from vpq_jax._search._best_view import build_model
 
     mesh = vq.load_mesh(path)
     eyes = vq.viewpoints(mesh, vq.sphere_points(2562, "icosphere"))

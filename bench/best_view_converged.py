@@ -23,7 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import SHARED_MESHES, markdown_table  # noqa: E402
 
 import vpq_jax  # noqa: E402
-from vpq_jax._sweep import ranking  # noqa: E402
+from vpq_jax._exact._sweep import ranking  # noqa: E402
 
 
 def mesh_row(path: Path, views: int, top: int) -> list:

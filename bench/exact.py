@@ -44,7 +44,7 @@ from _common import (  # noqa: E402
 
 _t_import = time.perf_counter()
 import vpq_jax  # noqa: E402
-from vpq_jax import _exact  # noqa: E402
+from vpq_jax._exact import _view as _exact  # noqa: E402
 
 IMPORT_S = time.perf_counter() - _t_import
 

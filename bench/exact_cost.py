@@ -42,7 +42,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import SHARED_MESHES, markdown_table  # noqa: E402
 
 import vpq_jax  # noqa: E402
-from vpq_jax import _exact  # noqa: E402
+from vpq_jax._exact import _view as _exact  # noqa: E402
 
 
 def fresh(mesh: vpq_jax.Mesh) -> None:
@@ -94,7 +94,7 @@ def rescore_rows(mesh: vpq_jax.Mesh, repeats: int) -> list[list]:
 def _cli_seconds(src: Path, mesh: str, views: int) -> float:
     """Wall seconds of ``vpq sphere`` run from the code at ``src`` in a fresh process."""
     env = dict(os.environ, PYTHONPATH=str(src))
-    code = "import sys; from vpq_jax._cli import main; sys.exit(main())"
+    code = "import sys; from vpq_jax._cli._main import main; sys.exit(main())"
     with tempfile.TemporaryDirectory() as out:
         cmd = [sys.executable, "-c", code, "sphere", mesh, "--views", str(views), "--quiet"]
         t = time.perf_counter()

@@ -32,10 +32,10 @@ NOISE = 0.05  # of the viewpoint sphere's radius (3 bounding radii), per coordin
 
 def run_mesh(path: Path, frames: int) -> list:
     import vpq_jax as vq
-    from vpq_jax._best_view import build_model
-    from vpq_jax._exact import exact_view
-    from vpq_jax._path_exact import seen_fraction
-    from vpq_jax._path_terms import mean_squared_second_difference as msd
+    from vpq_jax._exact._view import exact_view
+    from vpq_jax._path._exact import seen_fraction
+    from vpq_jax._path._terms import mean_squared_second_difference as msd
+    from vpq_jax._search._best_view import build_model
 
     mesh = vq.load_mesh(path)
     t0 = time.perf_counter()

@@ -115,7 +115,7 @@ def load_average() -> str:
 
 def sweep_batch_default() -> int | None:
     """The library's default ``batch_size`` of `SoftModel.sweep` (None if it has none)."""
-    from vpq_jax._soft import SoftModel
+    from vpq_jax._soft._model import SoftModel
 
     p = inspect.signature(SoftModel.sweep).parameters.get("batch_size")
     return None if p is None or p.default is inspect.Parameter.empty else p.default
@@ -132,7 +132,7 @@ def sweep_backend(model: Any, eyes: Any) -> str:
 
 def sweep_has_names() -> bool:
     """Whether `SoftModel.sweep` takes ``names`` (compute only the requested measures)."""
-    from vpq_jax._soft import SoftModel
+    from vpq_jax._soft._model import SoftModel
 
     return "names" in inspect.signature(SoftModel.sweep).parameters
 
@@ -366,7 +366,7 @@ def child_main(path: str) -> int:
     base = rss_mb()
     import jax
 
-    import vpq_jax._soft  # noqa: F401  (the class the pickle refers to)
+    import vpq_jax._soft._model  # noqa: F401  (the class the pickle refers to)
 
     after_import = rss_mb()
     with open(path, "rb") as f:
@@ -456,7 +456,7 @@ def main(argv: list[str] | None = None) -> int:
     import jax
 
     import vpq_jax
-    from vpq_jax._soft import SoftModel
+    from vpq_jax._soft._model import SoftModel
 
     t_import = time.perf_counter() - t
     batch = args.batch_size if args.batch_size is not None else sweep_batch_default()

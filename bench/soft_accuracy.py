@@ -4,7 +4,7 @@ For each mesh: 642 Fibonacci views on the default viewpoint sphere, the exact pa
 converged default (``--resolution auto``: README "The exact pass"; an integer pins that
 item buffer, as the figures before issue 15 did), a `SoftModel` with default options; per
 measure the Spearman rho across views, the median and p95 relative error, the exact regret
-of the soft model's best sample view in % of the range (`vpq_jax._verify.agreement`) and
+of the soft model's best sample view in % of the range (`vpq_jax._search._verify.agreement`) and
 the exact values' own error estimate (median, relative; the heuristic has none: it is
 defined on a 512^2 image's pixels). Then, on three meshes (two non-convex), the gradient of
 the soft KL and entropy against float64 central differences of the same soft function at
@@ -72,7 +72,7 @@ def accuracy(meshes_dir: Path, views: int, cache: Path | None, resolution, names
     import jax
 
     import vpq_jax as vq
-    from vpq_jax._verify import agreement
+    from vpq_jax._search._verify import agreement
 
     rows = []
     for name in names:

@@ -29,9 +29,9 @@ import trimesh
 from conftest import triangle_solid_angle
 
 import vpq_jax as vq
-from vpq_jax._batch_inputs import BatchInputError, expand_inputs
-from vpq_jax._batch_job import MEASURES, BatchError, BatchOptions
-from vpq_jax._batch_store import (
+from vpq_jax._batch._inputs import BatchInputError, expand_inputs
+from vpq_jax._batch._job import MEASURES, BatchError, BatchOptions
+from vpq_jax._batch._store import (
     COLUMNS,
     JOURNAL_SUFFIX,
     LOCK_SUFFIX,
@@ -39,7 +39,7 @@ from vpq_jax._batch_store import (
     _arrow_schema,
     read_results,
 )
-from vpq_jax._cli import main
+from vpq_jax._cli._main import main
 
 REPO = Path(__file__).resolve().parents[1]
 N_BOXES = 20
@@ -140,7 +140,7 @@ def test_expand_inputs_errors(tmp_path: Path, make, pattern: str) -> None:
 
 
 def test_options_validation_and_key() -> None:
-    from vpq_jax._best_view import MEASURES as SEARCH
+    from vpq_jax._search._best_view import MEASURES as SEARCH
 
     assert MEASURES == SEARCH  # repeated in _batch_job so that checking imports no jax
     a, b = BatchOptions(**SMALL), BatchOptions(**{**SMALL, "distance_factor": 3})
@@ -396,9 +396,9 @@ def test_picture_problems_end_the_batch_and_are_not_kept(meshes: Path, tmp_path:
     not an error row: `ResultsError`, the rows written until then kept, none for that mesh.
     An error row of an earlier version that names the pictures' folder (it checked the
     folder only after the work) is an output problem too: computed again, not kept."""
-    import vpq_jax._render as render
-    from vpq_jax._batch_job import error_row
-    from vpq_jax._batch_store import ResultStore
+    import vpq_jax._exact._render as render
+    from vpq_jax._batch._job import error_row
+    from vpq_jax._batch._store import ResultStore
 
     folder = tmp_path / "m"
     folder.mkdir()
@@ -875,7 +875,7 @@ def test_a_read_only_results_folder_is_refused_before_any_work(meshes, tmp_path,
 )
 def test_missing_extras_are_named(meshes, tmp_path, capsys, monkeypatch, module, flag, pattern):
     monkeypatch.setitem(sys.modules, module, None)  # import -> ImportError
-    monkeypatch.delitem(sys.modules, "vpq_jax._batch_dask", raising=False)
+    monkeypatch.delitem(sys.modules, "vpq_jax._batch._dask", raising=False)
     monkeypatch.delattr(vq, "_batch_dask", raising=False)
     out = tmp_path / ("r.parquet" if module == "pyarrow" else "r.jsonl")
     assert main(["batch", str(meshes), "--out", str(out), *flag]) == 2

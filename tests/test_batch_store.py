@@ -1,4 +1,4 @@
-"""The results store of `vpq batch` (`vpq_jax._batch_store`): round trips in both formats,
+"""The results store of `vpq batch` (`vpq_jax._batch._store`): round trips in both formats,
 torn last lines, atomic rewrites, the Parquet journal, one row per path, the lock."""
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from vpq_jax._batch_store import (
+from vpq_jax._batch._store import (
     COLUMNS,
     JOURNAL_SUFFIX,
     LOCK_SUFFIX,
@@ -368,7 +368,7 @@ def test_rows_must_have_known_columns(tmp_path: Path) -> None:
 # fails if another process holds the lock at the same time (an overlap).
 _HAMMER = """
 import json, os, sys, time
-from vpq_jax._batch_store import ResultsError, ResultStore
+from vpq_jax._batch._store import ResultsError, ResultStore
 out, marker, go, seconds = sys.argv[1], sys.argv[2], sys.argv[3], float(sys.argv[4])
 print("ready", flush=True)
 while not os.path.exists(go):
@@ -426,7 +426,7 @@ def test_ctrl_c_after_a_rows_fsync_keeps_the_row(tmp_path: Path, monkeypatch, fm
     (a reader already sees it). Closing must keep that row: the compaction on close reads
     the files back instead of writing what memory holds. (The store compacted from memory
     and dropped the row; a killed-rerun test saw it once in CI.)"""
-    import vpq_jax._batch_store as store_module
+    import vpq_jax._batch._store as store_module
 
     out = tmp_path / f"r.{fmt}"
     with ResultStore(out) as store:

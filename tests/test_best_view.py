@@ -22,7 +22,7 @@ import pytest
 import trimesh
 
 import vpq_jax as vq
-from vpq_jax import _best_view, _minimise
+from vpq_jax._search import _best_view, _minimise
 
 FAR = 20.0  # bounding radii: perspective effects ~1/FAR^2
 

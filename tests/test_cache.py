@@ -26,7 +26,7 @@ def _vpq(cache: Path, argv: list[str], setup: str = "pass") -> subprocess.Comple
     after the Python statements ``setup``."""
     code = (
         f"import sys, vpq_jax._cache as c; c.MIN_COMPILE_SECONDS = 0; {setup}; "
-        f"from vpq_jax._cli import main; sys.exit(main({argv!r}))"
+        f"from vpq_jax._cli._main import main; sys.exit(main({argv!r}))"
     )
     env = {**os.environ, "PYTHONPATH": str(ROOT), "VPQ_CACHE_DIR": str(cache)}
     env["VPQ_COMPILATION_CACHE"] = "1"  # conftest turns it off for in-process tests

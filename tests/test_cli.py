@@ -1,4 +1,4 @@
-"""The ``vpq`` command line, run in-process through `vpq_jax._cli.main` (plus one real
+"""The ``vpq`` command line, run in-process through `vpq_jax._cli._main.main` (plus one real
 subprocess for the entry point), and its helpers: progress bar, demo meshes, pictures."""
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import trimesh
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from vpq_jax._cli import main  # noqa: E402
+from vpq_jax._cli._main import main  # noqa: E402
 from vpq_jax._progress import Progress  # noqa: E402
 
 OUTPUTS = ("sphere.png", "best.png", "worst.png", "sphere.json")
@@ -132,8 +132,9 @@ def test_measure_an_empty_view_has_zero_errors(tmp_path: Path, capsys, resolutio
 
 def test_resolution_words_agree() -> None:
     """The CLI and `_errors` accept the word of `_exact` (they do not import it)."""
-    from vpq_jax import _errors, _exact
-    from vpq_jax._cli import resolution_arg
+    from vpq_jax import _errors
+    from vpq_jax._cli._main import resolution_arg
+    from vpq_jax._exact import _view as _exact
 
     assert _errors.AUTO == _exact.AUTO == resolution_arg(" AUTO ") == "auto"
     assert resolution_arg("256") == 256 and resolution_arg("-4") == -4  # ranges: the commands
@@ -155,7 +156,7 @@ def test_resolution_words_agree() -> None:
     ],
 )
 def test_value_with_error_text(value, error, text) -> None:
-    from vpq_jax._cli import with_error
+    from vpq_jax._cli._main import with_error
 
     assert with_error(value, error) == text
 
@@ -258,7 +259,7 @@ def test_demo_runs_best_view_and_selection(tmp_path: Path, capsys) -> None:
     """The README's first command: best view and 6-view selection of the mug. The JSON
     records are checked against exact views recomputed here."""
     import vpq_jax as vq
-    from vpq_jax._cli import load
+    from vpq_jax._cli._main import load
 
     out = tmp_path / "demo"
     assert main(["demo", "--resolution", "64", "--out", str(out), "--quiet"]) == 0
@@ -409,12 +410,12 @@ def test_out_is_a_file(cube: Path, capsys) -> None:
 
 
 def test_failure_while_writing_leaves_no_files(cube: Path, tmp_path: Path, monkeypatch, capsys):
-    import vpq_jax._render
+    import vpq_jax._exact._render
 
     def broken(path, rgb):
         raise OSError("disk full")
 
-    monkeypatch.setattr(vpq_jax._render, "save_image", broken)
+    monkeypatch.setattr(vpq_jax._exact._render, "save_image", broken)
     out = tmp_path / "out"
     argv = ["sphere", str(cube), "--views", "12", "--resolution", "16", "--out", str(out)]
     assert main([*argv, "--quiet"]) == 2

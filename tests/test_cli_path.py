@@ -11,8 +11,8 @@ import pytest
 from PIL import Image
 
 import vpq_jax as vq
-from vpq_jax._cli import load, main
-from vpq_jax._path_terms import mean_squared_second_difference as msd
+from vpq_jax._cli._main import load, main
+from vpq_jax._path._terms import mean_squared_second_difference as msd
 
 FAST = ["--max-steps", "30", "--resolution", "64", "--video-size", "48", "--quiet"]
 
@@ -127,7 +127,7 @@ def test_garbage_path_file_is_named(tmp_path: Path, capsys, content: bytes, patt
     ],
 )
 def test_change_in_words(before: float, after: float, text: str) -> None:
-    from vpq_jax._cli_path import change
+    from vpq_jax._cli._path import change
 
     assert change(before, after) == text
 
@@ -151,12 +151,12 @@ def test_keyframes_must_be_distinct(count: int, tmp_path: Path, capsys) -> None:
 
 def test_views_bounded_before_any_work(tmp_path: Path, monkeypatch, capsys) -> None:
     """`vpq path --views 10000` selected views for ever (issue 14 item 11): refused first."""
-    import vpq_jax._cli
+    import vpq_jax._cli._main
 
     def no_work(spec):
         raise RuntimeError("work started before --views was checked")
 
-    monkeypatch.setattr(vpq_jax._cli, "load", no_work)
+    monkeypatch.setattr(vpq_jax._cli._main, "load", no_work)
     out = tmp_path / "out"
     assert main(["path", "demo:mug", "--views", "10000", "--out", str(out), "--quiet"]) == 2
     _one_line_error(capsys, r"--views must be at most 64 \(as vpq select\), got 10000")

@@ -20,8 +20,9 @@ import numpy as np
 import pytest
 
 import vpq_jax as vq
-from vpq_jax import _soft, _sweep
-from vpq_jax._cli import main
+from vpq_jax._cli._main import main
+from vpq_jax._exact import _sweep
+from vpq_jax._soft import _model as _soft
 
 EMPTY = {"entropy": 0.0, "entropy_background": 0.0, "kl": np.inf, "heuristic": 0.0}
 
@@ -187,7 +188,7 @@ def test_soft_kl_minimum_of_a_flat_mesh_is_not_edge_on(fan, fan_model):
 
 @pytest.mark.parametrize("el", [0.0, 1e-6, 1e-3, 0.5], ids=["edge-on", "1e-6", "1e-3", "0.5"])
 def test_soft_gradients_finite_at_empty_and_faint_views(fan, fan_model, el):
-    from vpq_jax import _kernel_jax
+    from vpq_jax._soft import _kernel_jax
 
     eye = jnp.asarray(_eyes(fan, [el])[0], jnp.float32)
     for name in ("kl", "entropy", "entropy_background", "heuristic"):

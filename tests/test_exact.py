@@ -232,7 +232,7 @@ def test_closed_box_shows_no_back_face_at_8192():
 def test_tiles_and_redecided_pixels_keep_the_books(cube):
     # solid angles and counts are summed tile by tile and corrected where a grazing hit
     # is re-decided: they must equal the sums over the final item buffer
-    from vpq_jax._camera import pixel_solid_angles
+    from vpq_jax._geometry._camera import pixel_solid_angles
 
     view = vq.exact_view(cube, np.array([3.0, 2.0, 1.0]), resolution=1500)
     ids = view.item_buffer
@@ -288,7 +288,7 @@ def test_cli_far_eye_is_one_line_error(tmp_path, capsys, eye, pattern):
     # "fov must be in (0, 179) degrees, got 0.0" after two overflow warnings
     import re
 
-    from vpq_jax._cli import main
+    from vpq_jax._cli._main import main
 
     path = tmp_path / "box.obj"
     trimesh.creation.box().export(path)
@@ -306,7 +306,7 @@ def test_cli_far_eye_within_the_limit(tmp_path, capsys):
     # by ~0.06 radii already at 1e6 radii (one face seen)
     import json
 
-    from vpq_jax._cli import main
+    from vpq_jax._cli._main import main
 
     path = tmp_path / "box.obj"
     trimesh.creation.box().export(path)
@@ -357,7 +357,7 @@ def _first_hits(eye: np.ndarray, rays: np.ndarray, tri: np.ndarray) -> np.ndarra
 def test_item_buffer_equals_an_independent_float64_caster(distance, turn, fov, resolution):
     # the same pixel centres (`pixel_directions`) cast from the eye itself in float64 by
     # `_first_hits`; pixels whose ray passes within rounding of an edge may differ
-    from vpq_jax._camera import pixel_directions
+    from vpq_jax._geometry._camera import pixel_directions
 
     tm = _scene_with_occlusion()
     mesh = vq.load_mesh(tm)

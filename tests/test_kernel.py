@@ -1,4 +1,5 @@
-"""The numba CPU kernels of the soft model (`vpq_jax._kernel`, `vpq_jax._host`) against JAX.
+"""The numba CPU kernels of the soft model (`vpq_jax._soft._kernel`, `vpq_jax._soft._host`)
+against JAX.
 
 Reference: the JAX functions of the same model built in float64 (`SoftModel.sweep`,
 backend="jax"), an independent evaluation of the same formula (the kernel has its own loops,
@@ -12,7 +13,7 @@ import pytest
 import trimesh
 
 import vpq_jax as vq
-from vpq_jax._soft import SOFT_MEASURES, SoftModel
+from vpq_jax._soft._model import SOFT_MEASURES, SoftModel
 
 pytest.importorskip("numba")
 
@@ -126,7 +127,7 @@ def test_kernel_measures_and_derivatives_match_float64_jax(case):
     reverse-mode gradients, under jit and vmap."""
     import equinox as eqx
 
-    from vpq_jax import _kernel_jax
+    from vpq_jax._soft import _kernel_jax
 
     make, form, width, closed = CASES[case]
     with __import__("warnings").catch_warnings():
@@ -179,8 +180,8 @@ def test_host_model_sums_and_derivatives_match_float64_jax(case):
     model: values, forward-mode Jacobians and reverse-mode gradients, under jit and vmap."""
     import equinox as eqx
 
-    from vpq_jax import _kernel_jax
-    from vpq_jax._soft import finish, pixel_scale
+    from vpq_jax._soft import _kernel_jax
+    from vpq_jax._soft._model import finish, pixel_scale
 
     make, form, width, closed = CASES[case]
     with __import__("warnings").catch_warnings():
@@ -228,7 +229,7 @@ def test_models_sharing_arrays_get_their_own_host_model():
     then ran on the base model's KL)."""
     import equinox as eqx
 
-    from vpq_jax import _kernel_jax
+    from vpq_jax._soft import _kernel_jax
 
     mesh = vq.load_mesh(_torus())
     model = SoftModel.build(mesh, samples=162, points=2000)

@@ -16,11 +16,11 @@ import pytest
 import trimesh
 
 import vpq_jax as vq
-import vpq_jax._cli
+import vpq_jax._cli._main
 from vpq_jax import _memory
-from vpq_jax._cli import main
+from vpq_jax._cli._main import main
 from vpq_jax._memory import Available, MemoryLimitError
-from vpq_jax._select import MAX_N, check_selection
+from vpq_jax._search._select import MAX_N, check_selection
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -147,7 +147,7 @@ def _run_limited(argv: list[str], limit: int) -> subprocess.CompletedProcess:
     code = (
         "import resource, sys; hard = resource.getrlimit(resource.RLIMIT_AS)[1]; "
         f"resource.setrlimit(resource.RLIMIT_AS, ({limit}, hard)); "
-        "from vpq_jax._cli import main; sys.exit(main(sys.argv[1:]))"
+        "from vpq_jax._cli._main import main; sys.exit(main(sys.argv[1:]))"
     )
     env = {**os.environ, "PYTHONPATH": str(ROOT), "VPQ_COMPILATION_CACHE": "0"}
     return subprocess.run(
@@ -200,7 +200,7 @@ def test_cli_memory_error_is_one_line(tmp_path: Path, monkeypatch, capsys) -> No
     def load(spec):
         raise MemoryError
 
-    monkeypatch.setattr(vpq_jax._cli, "load", load)
+    monkeypatch.setattr(vpq_jax._cli._main, "load", load)
     argv = ["measure", "x.obj", "--eye", "3,2,1"]
     assert main(argv) == 2
     lines = capsys.readouterr().err.strip().splitlines()
@@ -232,7 +232,7 @@ def test_cli_select_n_bound(tmp_path: Path, monkeypatch, capsys) -> None:
     def load(spec):
         raise RuntimeError("work started before n was checked")
 
-    monkeypatch.setattr(vpq_jax._cli, "load", load)
+    monkeypatch.setattr(vpq_jax._cli._main, "load", load)
     out = tmp_path / "o"
     assert main(["select", "box.obj", "--n", "10000", "--out", str(out), "--quiet"]) == 2
     lines = capsys.readouterr().err.strip().splitlines()

@@ -25,7 +25,7 @@ import trimesh
 import vpq_jax
 from vpq_jax import DegenerateFacesWarning, MeshError
 from vpq_jax._constants import tol
-from vpq_jax._mesh import bounding_sphere
+from vpq_jax._geometry._mesh import bounding_sphere
 
 SHARED_MESHES = Path(__file__).resolve().parents[2] / "shared" / "meshes"
 needs_shared = pytest.mark.skipif(
@@ -658,7 +658,7 @@ def test_the_unit_cube_at_the_range_ends(scale):
     ],
 )
 def test_cli_reports_bad_meshes_in_one_line(tmp_path, capsys, text, pattern):
-    from vpq_jax._cli import main
+    from vpq_jax._cli._main import main
 
     path = tmp_path / "oob.obj"
     path.write_text(text)

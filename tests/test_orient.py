@@ -1,4 +1,4 @@
-"""Up vectors along camera paths (`vpq_jax._orient`): parallel transport of the up vector
+"""Up vectors along camera paths (`vpq_jax._path._orient`): parallel transport of the up vector
 between consecutive viewing directions.
 
 Reference values are closed forms: a rotation by 90 degrees about z carries +y to -x, and
@@ -8,7 +8,7 @@ so on; a rotation about an axis leaves that axis where it is.
 import numpy as np
 import pytest
 
-from vpq_jax._orient import up_vectors
+from vpq_jax._path._orient import up_vectors
 
 # Issue 14: `vpq smooth` on this path failed with "up must be a finite non-zero vector,
 # got [nan, nan, nan]": frame 0's up (+y) is frame 1's viewing direction (-y), and
@@ -49,7 +49,7 @@ def test_up_vectors_are_continuous_near_that_case(eps):
 
 
 def test_transport_closed_forms():
-    from vpq_jax._orient import transport
+    from vpq_jax._path._orient import transport
 
     x, y, z = np.eye(3)
     np.testing.assert_allclose(transport(y, -x, -y), -x, atol=1e-15)  # 90 degrees about +z

@@ -11,9 +11,9 @@ import pytest
 import trimesh
 
 import vpq_jax as vq
-from vpq_jax import _path_terms as pt
-from vpq_jax._orient import up_vectors
-from vpq_jax._tour import angles, frame_counts, great_circle_path, tour_order, unit
+from vpq_jax._path import _terms as pt
+from vpq_jax._path._orient import up_vectors
+from vpq_jax._path._tour import angles, frame_counts, great_circle_path, tour_order, unit
 
 
 def _circle(n, phase=0.0, tilt=0.0):
@@ -181,7 +181,7 @@ def test_exact_frames_are_converged_with_error_bars(boxes):
     """By default each frame's exact values are converged, with their error estimates,
     the same as `exact_view` and `view_measures` give at that frame's eye and up vector;
     coverage counts a face seen once any part of it is visible in a frame."""
-    from vpq_jax._path_exact import exact_frames
+    from vpq_jax._path._exact import exact_frames
 
     views = boxes.center + 3 * boxes.radius * unit(
         np.array([[1, 0, 0.2], [0, 1, -0.3], [-1, 0, 0.4], [0, -1, 0.0]])

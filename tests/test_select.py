@@ -18,7 +18,7 @@ import trimesh
 from conftest import triangle_solid_angle
 
 import vpq_jax as vq
-from vpq_jax import _select
+from vpq_jax._search import _select
 
 
 def _nonuniform_cube() -> trimesh.Trimesh:

@@ -9,8 +9,8 @@ import trimesh
 from conftest import triangle_solid_angle
 
 import vpq_jax as vq
-from vpq_jax._soft import SoftModel
-from vpq_jax._solid_angle import atan2
+from vpq_jax._soft._model import SoftModel
+from vpq_jax._soft._solid_angle import atan2
 
 
 @pytest.fixture(scope="module")
@@ -207,7 +207,7 @@ def test_exact_visibility_refinement_matches_the_exact_pass():
     # a_i = Omega_i * (visible area fraction) for partly hidden faces, an error that shrinks
     # with face size: so the scene is subdivided (1536 faces). Measured: L1 error 0.2-3.7 %
     # per view with the refinement, 1.9-7.3 % with the interpolated masks; |dH| <= 2.4e-3.
-    from vpq_jax._soft import exact_visibility
+    from vpq_jax._soft._model import exact_visibility
 
     box = trimesh.creation.box((1.0, 1.0, 1.0)).subdivide().subdivide().subdivide()
     plate = trimesh.creation.box((3.0, 0.1, 3.0)).subdivide().subdivide().subdivide()

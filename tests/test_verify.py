@@ -24,10 +24,10 @@ import pytest
 import trimesh
 
 import vpq_jax as vq
-from vpq_jax._cli import main
-from vpq_jax._plot import plot_error_band, plot_verify
-from vpq_jax._sweep import ERROR_MEASURES, MAXIMISE
-from vpq_jax._verify import VERIFY_MEASURES, agreement
+from vpq_jax._cli._main import main
+from vpq_jax._exact._sweep import ERROR_MEASURES, MAXIMISE
+from vpq_jax._plot._sphere import plot_error_band, plot_verify
+from vpq_jax._search._verify import VERIFY_MEASURES, agreement
 
 matplotlib.use("Agg")
 

@@ -19,7 +19,7 @@ from scipy.spatial import cKDTree
 
 import vpq_jax
 from vpq_jax import CameraError
-from vpq_jax._camera import fitted_fov, pixel_directions, pixel_solid_angles
+from vpq_jax._geometry._camera import fitted_fov, pixel_directions, pixel_solid_angles
 
 ICOSPHERE_COUNTS = [12, 42, 162, 642, 2562]
 # adjacent icosahedron vertices, e.g. (0, 1, phi) and (0, -1, phi): cos = phi/(1 + phi^2)

@@ -9,48 +9,48 @@ import importlib.metadata
 from typing import TYPE_CHECKING
 
 _EXPORTS = {
-    "Camera": "_camera",
-    "make_camera": "_camera",
+    "Camera": "_geometry._camera",
+    "make_camera": "_geometry._camera",
     "CameraError": "_errors",
     "DegenerateFacesWarning": "_errors",
     "EmptyViewError": "_errors",
     "MeshError": "_errors",
     "VPQError": "_errors",
-    "ExactRenderer": "_exact",
-    "ExactView": "_exact",
-    "exact_view": "_exact",
-    "exact_views": "_exact",
-    "entropy": "_measures",
-    "heuristic": "_measures",
-    "kl": "_measures",
-    "mixture_kl": "_measures",
-    "vmi": "_measures",
-    "Mesh": "_mesh",
-    "load_mesh": "_mesh",
-    "SoftModel": "_soft",
-    "MAXIMISE": "_sweep",
-    "exact_sweep": "_sweep",
-    "view_measures": "_sweep",
-    "DEFAULT_DISTANCE_FACTOR": "_viewpoints",
-    "sphere_points": "_viewpoints",
-    "viewpoints": "_viewpoints",
-    "VerifyReport": "_verify",
-    "verify": "_verify",
-    "demo_mesh": "_demo",
+    "ExactRenderer": "_exact._view",
+    "ExactView": "_exact._view",
+    "exact_view": "_exact._view",
+    "exact_views": "_exact._view",
+    "entropy": "_measures._formulas",
+    "heuristic": "_measures._formulas",
+    "kl": "_measures._formulas",
+    "mixture_kl": "_measures._formulas",
+    "vmi": "_measures._formulas",
+    "Mesh": "_geometry._mesh",
+    "load_mesh": "_geometry._mesh",
+    "SoftModel": "_soft._model",
+    "MAXIMISE": "_exact._sweep",
+    "exact_sweep": "_exact._sweep",
+    "view_measures": "_exact._sweep",
+    "DEFAULT_DISTANCE_FACTOR": "_geometry._viewpoints",
+    "sphere_points": "_geometry._viewpoints",
+    "viewpoints": "_geometry._viewpoints",
+    "VerifyReport": "_search._verify",
+    "verify": "_search._verify",
+    "demo_mesh": "_geometry._demo",
     "enable_compilation_cache": "_cache",
-    "BestView": "_best_view",
-    "best_view": "_best_view",
-    "Selection": "_select",
-    "select_views": "_select",
-    "CameraPath": "_path",
-    "camera_path": "_path",
-    "smooth_path": "_path",
-    "PathWeights": "_path_terms",
-    "BatchOptions": "_batch_job",
-    "BatchResult": "_batch",
-    "LocalPool": "_batch_pool",
-    "batch": "_batch",
-    "read_results": "_batch_store",
+    "BestView": "_search._best_view",
+    "best_view": "_search._best_view",
+    "Selection": "_search._select",
+    "select_views": "_search._select",
+    "CameraPath": "_path._camera_path",
+    "camera_path": "_path._camera_path",
+    "smooth_path": "_path._camera_path",
+    "PathWeights": "_path._terms",
+    "BatchOptions": "_batch._job",
+    "BatchResult": "_batch._run",
+    "LocalPool": "_batch._pool",
+    "batch": "_batch._run",
+    "read_results": "_batch._store",
 }
 
 __all__ = sorted(_EXPORTS)
@@ -69,14 +69,11 @@ def __dir__() -> list[str]:
 
 
 if TYPE_CHECKING:  # explicit re-exports for type checkers and IDEs
-    from ._batch import BatchResult as BatchResult, batch as batch
-    from ._batch_job import BatchOptions as BatchOptions
-    from ._batch_pool import LocalPool as LocalPool
-    from ._batch_store import read_results as read_results
-    from ._best_view import BestView as BestView, best_view as best_view
+    from ._batch._job import BatchOptions as BatchOptions
+    from ._batch._pool import LocalPool as LocalPool
+    from ._batch._run import BatchResult as BatchResult, batch as batch
+    from ._batch._store import read_results as read_results
     from ._cache import enable_compilation_cache as enable_compilation_cache
-    from ._camera import Camera as Camera, make_camera as make_camera
-    from ._demo import demo_mesh as demo_mesh
     from ._errors import (
         CameraError as CameraError,
         DegenerateFacesWarning as DegenerateFacesWarning,
@@ -84,39 +81,42 @@ if TYPE_CHECKING:  # explicit re-exports for type checkers and IDEs
         MeshError as MeshError,
         VPQError as VPQError,
     )
-    from ._exact import (
+    from ._exact._sweep import (
+        MAXIMISE as MAXIMISE,
+        exact_sweep as exact_sweep,
+        view_measures as view_measures,
+    )
+    from ._exact._view import (
         ExactRenderer as ExactRenderer,
         ExactView as ExactView,
         exact_view as exact_view,
         exact_views as exact_views,
     )
-    from ._measures import (
+    from ._geometry._camera import Camera as Camera, make_camera as make_camera
+    from ._geometry._demo import demo_mesh as demo_mesh
+    from ._geometry._mesh import Mesh as Mesh, load_mesh as load_mesh
+    from ._geometry._viewpoints import (
+        DEFAULT_DISTANCE_FACTOR as DEFAULT_DISTANCE_FACTOR,
+        sphere_points as sphere_points,
+        viewpoints as viewpoints,
+    )
+    from ._measures._formulas import (
         entropy as entropy,
         heuristic as heuristic,
         kl as kl,
         mixture_kl as mixture_kl,
         vmi as vmi,
     )
-    from ._mesh import Mesh as Mesh, load_mesh as load_mesh
-    from ._path import (
+    from ._path._camera_path import (
         CameraPath as CameraPath,
         camera_path as camera_path,
         smooth_path as smooth_path,
     )
-    from ._path_terms import PathWeights as PathWeights
-    from ._select import Selection as Selection, select_views as select_views
-    from ._soft import SoftModel as SoftModel
-    from ._sweep import (
-        MAXIMISE as MAXIMISE,
-        exact_sweep as exact_sweep,
-        view_measures as view_measures,
-    )
-    from ._verify import VerifyReport as VerifyReport, verify as verify
-    from ._viewpoints import (
-        DEFAULT_DISTANCE_FACTOR as DEFAULT_DISTANCE_FACTOR,
-        sphere_points as sphere_points,
-        viewpoints as viewpoints,
-    )
+    from ._path._terms import PathWeights as PathWeights
+    from ._search._best_view import BestView as BestView, best_view as best_view
+    from ._search._select import Selection as Selection, select_views as select_views
+    from ._search._verify import VerifyReport as VerifyReport, verify as verify
+    from ._soft._model import SoftModel as SoftModel
 
 try:
     __version__ = importlib.metadata.version("vpq_jax")

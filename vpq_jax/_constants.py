@@ -23,7 +23,7 @@ class _Tolerance:
     max_eye_distance: float = 1e12
     # Item-buffer hits closer than this to an edge of their triangle (in bounding radii,
     # per unit of ray direction length) are re-decided in float64: Embree intersects in
-    # float32, whose error there is ~1e-7 to 1e-6 radii (`vpq_jax._raycast`).
+    # float32, whose error there is ~1e-7 to 1e-6 radii (`vpq_jax._exact._raycast`).
     grazing: float = 1e-5
     # The soft model imitates an image of `resolution`^2 pixels fitting the bounding
     # sphere. A view it expects to cover fewer pixels than `faint_view` (mostly a flat mesh

@@ -32,7 +32,7 @@ def check_int(name: str, value: object, low: int) -> int:
     return int(value)
 
 
-# The word for converged exact values (`vpq_jax._exact.AUTO`, which tests/test_cli.py checks
+# The word for converged exact values (`vpq_jax._exact._view.AUTO`, which tests/test_cli.py checks
 # against this one: this module imports nothing of the package).
 AUTO = "auto"
 

@@ -95,7 +95,7 @@ EXACT_FIXED_BYTES = 6 * 2**20
 def exact_view_bytes(resolution: int, faces: int = 0, threads: int | None = None) -> int:
     """Peak bytes of the first exact view of a mesh of ``faces`` faces at ``resolution`` x
     ``resolution`` pixels, cast on ``threads`` threads (`_raycast.default_threads`)."""
-    from ._raycast import TILE_RAYS, default_threads
+    from ._exact._raycast import TILE_RAYS, default_threads
 
     pixels = int(resolution) ** 2
     threads = default_threads() if threads is None else max(1, int(threads))

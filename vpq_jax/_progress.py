@@ -1,5 +1,10 @@
-"""A tiny progress bar on stderr, callable as ``progress(done, total)`` (the ``progress``
-callback of `exact_views` and `exact_sweep`).
+"""Progress: the one callback convention of vpq_jax, and a tiny progress bar on stderr.
+
+Every ``progress=`` argument of the API (`exact_views`, `exact_sweep`, `verify`,
+`best_view`, `select_views`, `camera_path`, `smooth_path`, `batch`) takes the same thing,
+normalised once by `reporter`: None or False (nothing), True (a bar on stderr), or a
+callable ``progress(stage, done, total)``, called with ``done = 0`` when a stage starts
+and again as its steps finish (``total = 0`` for a stage without steps).
 
 On a terminal one line is redrawn (count, percent, elapsed, ETA); otherwise (a log file,
 a pipe) at most about ten lines are printed; nothing at all when disabled.
@@ -9,7 +14,11 @@ from __future__ import annotations
 
 import sys
 import time
-from typing import TextIO
+import inspect
+from collections.abc import Callable
+from typing import Any, TextIO
+
+Report = Callable[[str, int, int], None]
 
 _BAR_WIDTH = 24
 _REDRAW_SECONDS = 0.1
@@ -40,7 +49,11 @@ class Progress:
         self._finished = False
         self._width = 0
 
-    def __call__(self, done: int, total: int | None = None) -> None:
+    def __call__(self, *args: Any) -> None:
+        """``(stage, done, total)`` (the `reporter` convention) or ``(done[, total])``."""
+        if len(args) == 3:
+            args = args[1:]
+        done, total = (args[0], args[1] if len(args) > 1 else None)
         if not self.enabled or self._finished:
             return
         if total is not None:
@@ -84,3 +97,56 @@ class Progress:
             self.stream.write("\n")
             self.stream.flush()
         self._finished = True
+
+
+class _StderrReport:
+    """``progress=True``: one `Progress` bar on stderr per stage that has steps."""
+
+    def __init__(self) -> None:
+        self.bar: Progress | None = None
+        self.stage = ""
+
+    def __call__(self, stage: str, done: int, total: int) -> None:
+        if total <= 0:
+            return
+        if self.bar is None or stage != self.stage:
+            if self.bar is not None:
+                self.bar.close()
+            self.bar, self.stage = Progress(total, stage), stage
+        self.bar(done, total)
+
+
+def _positional(fn: Callable) -> int | None:
+    """How many positional arguments ``fn`` takes (None: any number, or unknown)."""
+    try:
+        params = inspect.signature(fn).parameters.values()
+    except (TypeError, ValueError):  # builtins without a signature
+        return None
+    if any(p.kind is p.VAR_POSITIONAL for p in params):
+        return None
+    return sum(p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD) for p in params)
+
+
+def _nothing(stage: str, done: int, total: int) -> None:
+    return None
+
+
+def reporter(progress: bool | Callable | None) -> Report:
+    """``progress`` as a ``report(stage, done, total)`` function (module docstring).
+
+    The conventions of earlier releases are accepted silently for one release: a callable
+    of one argument (the searches' stage names) gets the stage name when a stage starts,
+    and one of two (the sweeps' ``(done, total)``) gets the steps.
+    """
+    if progress is None or progress is False:
+        return _nothing
+    if progress is True:
+        return _StderrReport()
+    if not callable(progress):
+        raise TypeError(f"progress must be None, a bool or a callable, got {progress!r}")
+    arity = _positional(progress)
+    if arity == 1:
+        return lambda stage, done, total: progress(stage) if done == 0 else None
+    if arity == 2:
+        return lambda stage, done, total: progress(done, total) if total > 0 else None
+    return progress

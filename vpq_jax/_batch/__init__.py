@@ -1,0 +1,1 @@
+"""Best views for collections of meshes: inputs, jobs, pools, the results store."""

@@ -1,0 +1,1 @@
+"""The exact pass: item buffers, converged visible solid angles, sweeps and renders."""

@@ -1,0 +1,306 @@
+"""The exact pass: the per-face visible solid angles of a view, converged by default, and an
+item buffer by Embree ray casting.
+
+``resolution="auto"`` (the default): the solid angles and the background are converged
+values (`vpq_jax._exact._converged`: each face's analytic solid angle times its visible fraction,
+within a stated error), and the item buffer, the pixel counts and so the heuristic come
+from an image of ``image_resolution`` (512) pixels a side. An integer resolution: every
+per-face value comes from that item buffer, as below, and the measures' error estimates
+compare it with the converged values.
+
+Each pixel centre casts one ray; the nearest hit (no back-face culling) gives the face
+index, -1 for background. A pixel adds its own solid angle f / (x^2 + y^2 + f^2)^(3/2) to
+the face it sees, so the per-face sums converge to the faces' visible solid angles as the
+resolution grows (not merely to pixel counts).
+
+Rays are cast in the frame centred on the bounding sphere and scaled by its radius, from
+where they reach it, in tiles, and hits that graze an edge are re-decided in float64
+(`vpq_jax._exact._raycast`): a far eye keeps float32 precision at the surface, results do not
+depend on the mesh's scale or position, and memory is the item buffer (int32 per pixel)
+plus a few MB whatever the resolution. The Embree scene is built once per mesh and cached
+(weakly) on the `Mesh`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import weakref
+from collections.abc import Callable, Iterator
+
+import numpy as np
+from jaxtyping import Float, Int
+
+from .._errors import AUTO, CameraError, VPQError, check_resolution
+from .._geometry._camera import Camera, make_camera
+from .._geometry._mesh import Mesh
+from .._memory import require_exact_view
+from . import _converged, _raycast
+
+FOUR_PI = 4.0 * np.pi
+IMAGE_RESOLUTION = 512  # the image under resolution="auto" (the heuristic is on pixels)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ExactView:
+    """One view through the exact pass.
+
+    Attributes:
+        solid_angles: (F,) visible solid angle of each face (steradians): converged values
+            when ``converged``, else the item buffer's pixel sums.
+        pixel_counts: (F,) number of pixels showing each face in the item buffer.
+        background: a_0 = 4 pi - sum(solid_angles), the paper's background term.
+        item_buffer: (R, R) face index per pixel (row 0 at the top), -1 for background.
+        fov: full vertical field of view used (degrees).
+        resolution: R, the item buffer's side (under ``"auto"`` the image's, 512 unless
+            given).
+        camera: the camera (eye, target, basis) of the item buffer.
+        converged: True when ``solid_angles`` are the converged values.
+        step: (F,) for a converged view, the change of each face's value from the next
+            coarser subdivision (the basis of its error estimate); None otherwise.
+    """
+
+    solid_angles: Float[np.ndarray, " faces"]
+    pixel_counts: Int[np.ndarray, " faces"]
+    background: float
+    item_buffer: Int[np.ndarray, "rows cols"]
+    fov: float
+    resolution: int
+    camera: Camera
+    converged: bool = False
+    step: Float[np.ndarray, " faces"] | None = None
+    reference: Callable[[], ExactView] | None = dataclasses.field(default=None, repr=False)
+
+    def converged_view(self) -> ExactView:
+        """This view with converged solid angles (itself when it is one; for an item
+        buffer of a fixed resolution, computed on first call and kept)."""
+        if self.converged:
+            return self
+        cached = self.__dict__.get("_converged")
+        if cached is None:
+            if self.reference is None:
+                raise ValueError("this view has no converged counterpart")
+            cached = self.reference()
+            object.__setattr__(self, "_converged", cached)
+        return cached
+
+    @property
+    def eye(self) -> np.ndarray:
+        return self.camera.eye
+
+    @property
+    def visible(self) -> np.ndarray:
+        """(F,) the faces this view sees: a visible solid angle > 0 (converged) or a pixel."""
+        return self.solid_angles > 0 if self.converged else self.pixel_counts > 0
+
+    @property
+    def num_pixels(self) -> int:
+        return self.resolution * self.resolution
+
+
+class ExactRenderer:
+    """An Embree scene of one mesh, reused for every view of it."""
+
+    def __init__(self, mesh: Mesh, threads: int | None = None):
+        from embreex import rtcore_scene
+        from embreex.mesh_construction import TriangleMesh
+
+        self.mesh = mesh
+        self.threads = _raycast.default_threads() if threads is None else int(threads)
+        self._scene = rtcore_scene.EmbreeScene()
+        local = mesh.local(mesh.vertices)
+        TriangleMesh(self._scene, local.astype(np.float32), mesh.faces.astype(np.int32))
+        used = local[np.unique(mesh.faces)]
+        low, high = used.min(axis=0) - 1e-6, used.max(axis=0) + 1e-6  # float32 rounding
+        # the corners of the mesh's bounding box: only rays through its image are cast
+        self._corners = np.array(list(itertools.product(*zip(low, high, strict=True))))
+        self._altitude = _raycast.altitudes(mesh.local(mesh.triangles)).astype(np.float32)
+        # the first run commits the scene: do it here, not in racing threads
+        self._scene.run(np.zeros((1, 3), np.float32), np.ones((1, 3), np.float32))
+        self._faces: _raycast.Faces | None = None
+        self._geometry: _converged.Geometry | None = None
+        self._copies: tuple | None = None
+        self._merged: tuple[np.ndarray, np.ndarray] | None = None
+
+    @property
+    def scene(self):
+        """The committed Embree scene of the mesh in its bounding-sphere frame (`Mesh.local`),
+        shared with the occlusion masks of the soft model (`vpq_jax._soft._occlusion`)."""
+        return self._scene
+
+    def merged(self) -> tuple[np.ndarray, np.ndarray]:
+        """The mesh's vertices merged by position (`_raycast.merge_vertices`, found once for
+        the grazing hits, the converged pass and the faces' copies)."""
+        if self._merged is None:
+            self._merged = _raycast.merge_vertices(self.mesh)
+        return self._merged
+
+    def faces(self) -> _raycast.Faces:
+        """The float64 triangles that grazing hits are re-decided with (built once)."""
+        if self._faces is None:
+            self._faces = _raycast.Faces(self.merged())
+        return self._faces
+
+    def geometry(self) -> _converged.Geometry:
+        """The float64 triangles and edges of the converged pass (built once)."""
+        if self._geometry is None:
+            self._geometry = _converged.build_geometry(self.mesh, self._scene, self.merged())
+        return self._geometry
+
+    def converged(
+        self, camera: Camera, image: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+    ) -> _converged.Converged:
+        """Converged visible solid angles from ``camera`` (`vpq_jax._exact._converged`), helped
+        by the per-face pixel sums and counts of its item buffer and the buffer itself, if
+        given."""
+        return _converged.converged_angles(
+            self._scene, self.geometry(), self.mesh, camera, self.threads, image
+        )
+
+    def copies(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """For a mesh with faces modelled more than once (`_raycast.first_copies`): each
+        face's first copy and the planes (N, N . v0, bounding-sphere frame) of the faces;
+        None for one without (found once)."""
+        if self._copies is None:
+            rep = _raycast.first_copies(self.merged()[0])
+            if (rep == np.arange(len(rep))).all():
+                self._copies = ()
+            else:
+                self._copies = (rep, *_raycast.planes(self.mesh.local(self.mesh.triangles)))
+        return self._copies or None
+
+    def cast(self, camera: Camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Item buffer of one camera, and per face the solid angle of its pixels and their
+        count (`vpq_jax._exact._raycast.cast`); of a face's copies, the one the eye sees takes
+        them all (`_raycast.facing_copy`: rays meet coinciding copies as rounding
+        decides)."""
+        rays = _raycast.Rays.of(self.mesh, camera)
+        out = _raycast.cast(
+            self._scene, self.faces, rays, self._altitude, self.threads, self._corners
+        )
+        copies = self.copies()
+        if copies is None:
+            return out
+        rep, normal, offset = copies
+        choice = _raycast.facing_copy(rep, normal @ self.mesh.local(camera.eye) - offset)
+        return _raycast.to_facing(*out, choice)
+
+    def view(self, camera: Camera, converged: bool = False) -> ExactView:
+        """The view from ``camera``: its item buffer, with the converged solid angles if
+        ``converged``, else the pixel sums (whose converged counterpart is computed when
+        asked for)."""
+        ids, sa, counts = self.cast(camera)  # none at all is a legitimate (empty) view:
+        # all zeros, a_0 = 4 pi
+        step = None
+        if converged:
+            res = self.converged(camera, (sa, counts, ids))
+            sa, step = res.solid_angles, res.step
+        return ExactView(
+            solid_angles=sa,
+            pixel_counts=counts,
+            background=float(FOUR_PI - sa.sum()),
+            item_buffer=ids,
+            fov=camera.fov,
+            resolution=camera.resolution,
+            camera=camera,
+            converged=converged,
+            step=step,
+            reference=None if converged else (lambda: self.view(camera, converged=True)),
+        )
+
+
+_RENDERERS: weakref.WeakKeyDictionary[Mesh, ExactRenderer] = weakref.WeakKeyDictionary()
+
+
+def renderer(mesh: Mesh) -> ExactRenderer:
+    """The cached Embree scene of ``mesh`` (built on first use)."""
+    r = _RENDERERS.get(mesh)
+    if r is None:
+        r = _RENDERERS[mesh] = ExactRenderer(mesh)
+    return r
+
+
+def parse_resolution(
+    resolution: int | str, image_resolution: int = IMAGE_RESOLUTION
+) -> tuple[int, bool]:
+    """The item buffer's side and whether the solid angles are converged, from a
+    ``resolution`` of ``"auto"`` or a number of pixels (`CameraError` otherwise; the
+    number's range is `make_camera`'s)."""
+    if isinstance(resolution, str):
+        try:
+            check_resolution("resolution", resolution, 1)
+        except VPQError as exc:
+            raise CameraError(str(exc)) from None
+        return image_resolution, True
+    return resolution, False
+
+
+def exact_view(
+    mesh: Mesh,
+    eye: Float[np.ndarray, "3"],
+    *,
+    resolution: int | str = AUTO,
+    image_resolution: int = IMAGE_RESOLUTION,
+    fov: float | None = None,
+    target: Float[np.ndarray, "3"] | None = None,
+    up: Float[np.ndarray, "3"] | None = None,
+) -> ExactView:
+    """Exact view of ``mesh`` from ``eye``: converged visible solid angles and an item
+    buffer.
+
+    Args:
+        mesh: from `load_mesh`.
+        eye: (3,) camera position, outside the bounding sphere.
+        resolution: ``"auto"`` (converged solid angles, README "The exact pass") or the
+            side in pixels of the item buffer that gives every per-face value.
+        image_resolution: the item buffer's side under ``"auto"`` (pixel counts, the
+            heuristic, pictures).
+        fov: full vertical field of view in degrees; ``None`` fits the bounding sphere
+            exactly (``2 asin(radius / |eye - center|)`` when looking at the centre).
+        target: point looked at; the bounding sphere's centre by default.
+        up: camera up hint; +y (or +z when looking along y) by default. Only the image's
+            orientation depends on it.
+
+    A view in which no pixel sees the mesh (a flat mesh seen edge-on, a narrow fov aimed
+    past it) is returned with zero solid angles and pixel counts: its measures are the
+    empty-view values (README, Conventions).
+
+    Raises:
+        CameraError: eye inside the bounding sphere, bad fov, resolution or target.
+    """
+    side, converged = parse_resolution(resolution, image_resolution)
+    cam = make_camera(mesh, eye, resolution=side, fov=fov, target=target, up=up)
+    require_exact_view(cam.resolution, mesh.num_faces)
+    return renderer(mesh).view(cam, converged)
+
+
+def exact_views(
+    mesh: Mesh,
+    eyes: Float[np.ndarray, "views 3"],
+    *,
+    resolution: int | str = AUTO,
+    image_resolution: int = IMAGE_RESOLUTION,
+    fov: float | None = None,
+    target: Float[np.ndarray, "3"] | None = None,
+    up: Float[np.ndarray, "3"] | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> Iterator[ExactView]:
+    """Exact views for a batch of eyes, one at a time (a generator: memory stays per view).
+
+    The Embree scene is built once for the whole batch. ``progress(done, total)`` is called
+    after each view. Arguments as in `exact_view`.
+    """
+    e = np.asarray(eyes, dtype=np.float64).reshape(-1, 3)
+    side, converged = parse_resolution(resolution, image_resolution)
+    cams = [make_camera(mesh, x, resolution=side, fov=fov, target=target, up=up) for x in e]
+    if cams:  # every camera has the same resolution
+        require_exact_view(cams[0].resolution, mesh.num_faces)
+    rend = renderer(mesh)  # validated and built before the first view is asked for
+
+    def run() -> Iterator[ExactView]:
+        for i, cam in enumerate(cams):
+            yield rend.view(cam, converged)
+            if progress is not None:
+                progress(i + 1, len(cams))
+
+    return run()

@@ -1,0 +1,1 @@
+"""Meshes, demo objects, viewpoints and cameras: the input every other family reads."""

@@ -1,0 +1,38 @@
+"""The one module allowed to read other libraries' underscore names.
+
+`tests/test_architecture.py` fails on any ``x._name`` access or ``from m import _name``
+outside this file (``self``/``cls`` and namedtuple's ``_replace``/``_asdict``/``_fields``
+aside). Each function here wraps one such access and says why there is no public way:
+
+- `hard_exit`: ``os._exit``, to end the ``vpq`` process without interpreter teardown
+  (numba's and XLA's thread pools at exit crash it, rarely: `vpq_jax._cli._main.main`).
+- `frame`: ``sys._getframe``, to find the first stack frame outside vpq_jax, so that
+  warnings point at the user's line (`warnings.warn` has no "skip this package" option).
+- `result_codes`: the integer codes of an ``optimistix.RESULTS`` value
+  (``equinox.Enumeration`` items keep them in ``_value``; there is no public accessor).
+
+Other modules of vpq_jax never import underscore names from each other: what several
+modules share is a public name of a private module.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from types import FrameType
+from typing import Any, NoReturn
+
+
+def hard_exit(code: int) -> NoReturn:
+    """End the process now, with exit status ``code`` (no atexit handlers, no teardown)."""
+    os._exit(code)
+
+
+def frame(depth: int) -> FrameType | None:
+    """The caller's frame ``depth`` levels up (1: the caller of the function calling this)."""
+    return sys._getframe(depth + 1)
+
+
+def result_codes(results: Any) -> Any:
+    """The integer code array of an ``optimistix.RESULTS`` value (or of one member)."""
+    return results._value

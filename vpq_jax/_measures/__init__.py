@@ -1,0 +1,1 @@
+"""Viewpoint quality measures: the formulas and the registry of their names."""

@@ -1,0 +1,1 @@
+"""Camera paths: tours, the path objective and its terms, orientation, exact re-scoring."""

@@ -1,0 +1,1 @@
+"""Pictures: viewpoint spheres, searches and selections, camera paths (matplotlib, lazily)."""

@@ -1,0 +1,1 @@
+"""Searches on the soft model: minimisation, best view, n-view selection, VMI, verification."""

@@ -1,0 +1,567 @@
+"""Continuous best-view search: multi-start gradient descent on the soft model, exact
+re-scoring of the best candidates.
+
+1. A coarse soft sweep over ``coarse`` Fibonacci directions; its best views, at least
+   ``separation`` apart, are the starts (a cube has flat local minima at edge-on views, so
+   a single start is not enough).
+2. All starts are optimised together (`jax.vmap`) with an optimistix minimiser on the
+   pole-free parameterisation of `_minimise`. On CPU in float32 (the default) the sums over
+   faces and their derivatives come from the host (`_kernel_jax.model_sums`: numpy and the
+   numba kernels), so the compiled program is the optimiser alone, the same for every
+   mesh; it is compiled in a thread while the coarse sweep runs. Elsewhere (GPU, float64,
+   the heuristic's surrogate) the whole soft model is one JAX program.
+3. The ``rescore`` best distinct end points, plus the best coarse sample, are scored with
+   the exact pass (`exact_view`: converged values by default, each with its error
+   estimate) and `choose` picks the answer: the best exact value, unless other candidates
+   are tied with it within their error bars, in which case the best soft value among them;
+   a view that sees nothing never wins (`_sweep.ranking`). So the answer is never worse, in
+   the exact measure and beyond the error bars, than the best coarse sample, and a gradient
+   end point that truly beats that sample is kept.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import time
+from collections.abc import Callable
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+from jaxtyping import Float, Int
+
+from .._errors import EmptyViewError, VPQError, check_int, check_resolution
+from .._exact._sweep import MAXIMISE, best_index, compile_scores, kl_error, view_measures
+from .._exact._view import ExactView, exact_view, renderer
+from .._geometry._mesh import Mesh, load_mesh
+from .._geometry._viewpoints import DEFAULT_DISTANCE_FACTOR, sphere_points
+from .._measures._formulas import kl
+from .._soft import _kernel_jax
+from .._soft._model import DEFAULT_POINTS, SoftModel, finish, pixel_scale
+from . import _minimise, _vmi
+
+MEASURES = ("kl", "entropy", "entropy_background", "heuristic", "vmi")
+# Occlusion rays (sample views x surface points) of the model `best_view` and
+# `select_views` build when none is given: a third of `SoftModel.build`'s default, since the
+# search only has to land near the optimum (the exact pass picks among the candidates).
+# On lucy (100k faces) 300, 500 and 800 sample views all ended within 0.3 % of range of the
+# best of 642 exact views, better than it for KL; the build takes 5-8 s instead of 21 s.
+SEARCH_RAY_BUDGET = 40_000_000
+SEARCH_MIN_SAMPLES = 300
+# The camera path (`_path`) sums point-form faces in the CPU kernel (a host callback,
+# `_kernel_jax.point_sums`) only from this many of them: there it runs ~3x faster than XLA's
+# program (lucy: 0.7 against 2.2 s for 16 starts); below, the two run alike.
+KERNEL_MIN_FACES = 20_000
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class BestView:
+    """Result of `best_view`. Eyes are world coordinates; values are the measure's own
+    (maximise entropy, entropy_background, heuristic; minimise kl, vmi).
+
+    Attributes:
+        eye, direction, distance: the winning eye, its unit direction from the bounding
+            sphere's centre and its distance in bounding radii.
+        value: soft value at ``eye``; exact_value: exact value (converged under
+            ``resolution="auto"``, else the item buffer's); exact_error: its error estimate
+            (`vpq_jax.view_measures`; for an item buffer, its distance from the converged
+            value plus that value's estimate; 0 for the heuristic, exact on its image's
+            pixels; NaN for VMI, which has no estimate); exact: every exact measure there,
+            with the ``"<measure>_error"`` estimates.
+        measure, maximise: the measure and whether larger is better.
+        start_eyes, start_values: (S, 3), (S,) the starts and their soft values.
+        final_eyes, final_values: (S, 3), (S,) where each start ended, soft values.
+        statuses: optimistix status of each start ("successful", "max_steps", ...).
+        iterations: (S,) solver steps per start.
+        trace: (S, max_steps + 1, 3) eyes after each step (rows past a start's last step
+            repeat its end point).
+        candidate_eyes, candidate_values, candidate_errors, candidate_soft_values: the
+            exactly re-scored eyes, their exact values, error estimates and soft values
+            (what `choose` decided by); the last one is the best coarse sample.
+        coarse_eyes, coarse_values: the coarse soft sweep (for sphere plots).
+        view: the exact view of ``eye``.
+        seconds: wall time of the call; timings: per stage (build, starts, optimise,
+            rescore), seconds.
+    """
+
+    eye: Float[np.ndarray, "3"]
+    direction: Float[np.ndarray, "3"]
+    distance: float
+    value: float
+    exact_value: float
+    exact_error: float
+    exact: dict[str, float]
+    measure: str
+    maximise: bool
+    start_eyes: Float[np.ndarray, "starts 3"]
+    start_values: Float[np.ndarray, " starts"]
+    final_eyes: Float[np.ndarray, "starts 3"]
+    final_values: Float[np.ndarray, " starts"]
+    statuses: list[str]
+    iterations: Int[np.ndarray, " starts"]
+    trace: Float[np.ndarray, "starts steps 3"]
+    candidate_eyes: Float[np.ndarray, "candidates 3"]
+    candidate_values: Float[np.ndarray, " candidates"]
+    candidate_errors: Float[np.ndarray, " candidates"]
+    candidate_soft_values: Float[np.ndarray, " candidates"]
+    coarse_eyes: Float[np.ndarray, "coarse 3"]
+    coarse_values: Float[np.ndarray, " coarse"]
+    view: ExactView
+    seconds: float
+    timings: dict[str, float]
+
+    def summary(self) -> dict:
+        """JSON-ready summary (no per-step trace)."""
+        return {
+            "measure": self.measure,
+            "maximise": self.maximise,
+            "eye": self.eye.tolist(),
+            "direction": self.direction.tolist(),
+            "distance": self.distance,
+            "soft_value": self.value,
+            "exact_value": self.exact_value,
+            "exact_error": self.exact_error,
+            "exact": self.exact,
+            "starts": [
+                {
+                    "start": s.tolist(),
+                    "start_value": float(sv),
+                    "end": e.tolist(),
+                    "end_value": float(ev),
+                    "status": st,
+                    "iterations": int(it),
+                }
+                for s, sv, e, ev, st, it in zip(
+                    self.start_eyes,
+                    self.start_values,
+                    self.final_eyes,
+                    self.final_values,
+                    self.statuses,
+                    self.iterations,
+                    strict=True,
+                )
+            ],
+            "seconds": self.seconds,
+            "timings": self.timings,
+        }
+
+
+def check_measure(measure: str) -> str:
+    if measure not in MEASURES:
+        raise VPQError(f"unknown measure {measure!r}: use one of {', '.join(MEASURES)}")
+    return measure
+
+
+def distance_bounds(distance) -> tuple[float, float]:
+    """(min, max) eye distance in bounding radii from ``distance``: None (the default
+    `DEFAULT_DISTANCE_FACTOR`), a number (fixed) or a pair (free within it)."""
+    if distance is None:
+        return DEFAULT_DISTANCE_FACTOR, DEFAULT_DISTANCE_FACTOR
+    pair = (distance, distance) if np.ndim(distance) == 0 else tuple(distance)
+    if len(pair) != 2:
+        raise VPQError(f"distance must be a number or a (min, max) pair, got {distance!r}")
+    lo, hi = (float(x) for x in pair)
+    if not (np.isfinite(lo) and np.isfinite(hi)) or lo <= 1.0 or hi < lo:
+        raise VPQError(
+            f"distance must be > 1 bounding radius (eyes outside the object), with min <= "
+            f"max; got {distance!r}"
+        )
+    return lo, hi
+
+
+def _search_samples(mesh: Mesh) -> int:
+    """Sample views of the default search model (see `SEARCH_RAY_BUDGET`)."""
+    points = max(mesh.num_faces, DEFAULT_POINTS)
+    return int(np.clip(SEARCH_RAY_BUDGET // points, SEARCH_MIN_SAMPLES, 2562))
+
+
+def check_model(mesh: Mesh) -> None:
+    """Raise now what `build_model` would raise before it allocates (`SoftModel.check`)."""
+    SoftModel.check(mesh, samples=_search_samples(mesh))
+
+
+def build_model(mesh: Mesh, distance: float = DEFAULT_DISTANCE_FACTOR) -> SoftModel:
+    """The soft model `best_view` and `select_views` build by default (see
+    `SEARCH_RAY_BUDGET`), with its occlusion masks sampled at ``distance`` radii."""
+    return SoftModel.build(mesh, samples=_search_samples(mesh), distance_factor=distance)
+
+
+def model_for(mesh: Mesh, model: SoftModel | None, distance: float, note) -> SoftModel:
+    """``model``, checked to be one of ``mesh``; or, if None, the default `build_model`
+    (``note("build")`` first)."""
+    if model is None:
+        note("build")
+        return build_model(mesh, distance)
+    if model.num_faces != mesh.num_faces:
+        raise VPQError(f"model has {model.num_faces} faces but the mesh has {mesh.num_faces}")
+    return model
+
+
+def search_model(model: SoftModel, measure: str, distance: float) -> tuple[SoftModel, str]:
+    """The soft model and soft measure name the search optimises for ``measure``."""
+    if measure == "vmi":
+        return _vmi.soft_model(model, distance), "kl"
+    return model, measure
+
+
+# The search optimises c . (soft measures NAMES) with a coefficient vector c that is an
+# array, so that one compiled program serves kl, entropy, entropy with background and VMI
+# (and both signs); only the heuristic, which needs a per-face exponential, has its own.
+_GROUPS = (("entropy", "entropy_background", "kl"), ("heuristic",))
+
+
+def _program(name: str, sign: float) -> tuple[tuple[str, ...], np.ndarray]:
+    names = next(g for g in _GROUPS if name in g)
+    return names, np.array([sign if n == name else 0.0 for n in names])
+
+
+@eqx.filter_jit
+def _search(model, y0s, bounds, coef, solver, names: tuple[str, ...], max_steps: int):
+    """All starts optimised together (`_minimise.minimise_many`: the solver's step under
+    `jax.vmap`) on the JAX soft model (any device and dtype; the heuristic)."""
+
+    def fn(y, args):
+        m, b, c = args
+        vals = m.measures(_minimise.eye(y, m.center, m.radius, b), names)
+        return sum(c[i] * vals[n] for i, n in enumerate(names)) + _minimise.radial_penalty(y)
+
+    traces = _minimise.minimise_many(fn, solver, y0s, (model, bounds, coef), max_steps)
+    eyes = jax.vmap(lambda p: _minimise.eye(p, model.center, model.radius, bounds))
+    return traces, eyes(traces.y), jax.vmap(eyes)(traces.path)
+
+
+# XLA's backend optimisation level for the host search's program: at 0 XLA compiled
+# optimistix's BFGS loop around a host callback in 0.52 against 0.71-0.77 s, and the program
+# runs in milliseconds either way (its time goes into the callbacks).
+FAST_COMPILE = {"xla_backend_optimization_level": 0, "xla_cpu_use_fusion_emitters": False}
+
+
+@functools.partial(
+    jax.jit, static_argnames=("solver", "names", "max_steps"), compiler_options=FAST_COMPILE
+)
+def _search_host(
+    center,
+    radius,
+    y0s,
+    bounds,
+    coef,
+    token,
+    resolution,
+    solver,
+    names: tuple[str, ...],
+    max_steps: int,
+):
+    """`_search` with the sums over faces on the host (`_kernel_jax.model_sums`, CPU,
+    float32): the program holds the optimiser and a few scalar operations, none of the
+    mesh's arrays, so it compiles in ~1 s and serves every mesh (same starts and steps).
+    ``resolution``: the model's (an array, so that it is no part of the program);
+    ``solver`` is static (optimistix minimisers are hashable modules of floats)."""
+
+    def fn(y, args):
+        (b, c, tok, res), active = args
+        e = _minimise.distance(y, b) * _minimise.direction(y)  # normalised frame
+        px, _ = pixel_scale(e, res)
+        vals = finish(_kernel_jax.model_sums(tok, e, active), names, px)
+        return sum(c[i] * vals[n] for i, n in enumerate(names)) + _minimise.radial_penalty(y)
+
+    args = (bounds, coef, token, resolution)
+    traces = _minimise.minimise_many(fn, solver, y0s, args, max_steps, pass_active=True)
+    eyes = jax.vmap(lambda p: _minimise.eye(p, center, radius, bounds))
+    return traces, eyes(traces.y), jax.vmap(eyes)(traces.path)
+
+
+class _Background:
+    """A context that makes calls one after another in a thread; `wait(i)` waits for the
+    i-th. Errors are left to the same calls in the foreground (which then compile again
+    and raise).
+
+    Python's cyclic garbage collector is paused inside the context: JAX registers a
+    callback on every collection (`xla_client._xla.collect_garbage`) that waits while XLA
+    compiles, so any allocation-heavy work in the foreground (importing numba, numpy) sat
+    idle until the background compilation ended (seen: 1.6 s). Reference counting still
+    frees memory meanwhile; the collector is back on at the end (and collects then)."""
+
+    def __init__(self, calls: list[Callable[[], object]]):
+        self._calls = calls
+
+    def __enter__(self) -> _Background:
+        import gc
+        import threading
+
+        self._gc = gc.isenabled()
+        gc.disable()
+        self._done = [threading.Event() for _ in self._calls]
+        # JAX's configuration contexts are per thread: compile under the caller's x64
+        # setting (`vpq batch` turns it off inside a process that may have it on), or the
+        # foreground would not find the programs and compile its own
+        x64 = bool(jax.config.jax_enable_x64)
+
+        def run():
+            with jax.enable_x64(x64):
+                for call, done in zip(self._calls, self._done, strict=True):
+                    try:
+                        call()
+                    except Exception:  # noqa: BLE001, S110
+                        pass  # the same call in the foreground reports it
+                    done.set()
+
+        threading.Thread(target=run, name="vpq-compile", daemon=True).start()
+        return self
+
+    def wait(self, i: int) -> None:
+        if i < len(self._done):
+            self._done[i].wait()
+
+    def __exit__(self, *exc) -> None:
+        import gc
+
+        for done in self._done:
+            done.wait()
+        if self._gc:
+            gc.enable()
+
+
+def soft_values(model: SoftModel, eyes: np.ndarray, name: str, pad: np.ndarray) -> np.ndarray:
+    """Soft ``name`` at ``eyes``. Swept on the host if it can be (nothing to compile);
+    else together with rows of ``pad`` up to ``len(pad)`` eyes, so that the JAX sweep
+    compiled for the coarse sweep is reused (no new shapes)."""
+    n = len(eyes)
+    if model._kernel_unusable(jnp.zeros((1, 3))) is None:
+        return np.asarray(model.sweep(eyes, names=(name,))[name])
+    batch = np.concatenate([eyes, pad[: max(len(pad) - n, 0)]])
+    return np.asarray(model.sweep(batch, names=(name,))[name])[:n]
+
+
+def pick_separated(
+    dirs: Float[np.ndarray, "n 3"], score: Float[np.ndarray, " n"], count: int, angle: float
+) -> Int[np.ndarray, " k"]:
+    """Indices of up to ``count`` best (lowest ``score``) directions, each at least
+    ``angle`` radians from the ones picked before it (greedy non-maximum suppression)."""
+    order = np.argsort(score, kind="stable")
+    cos = np.cos(angle)
+    picked: list[int] = []
+    for i in order:
+        if all(dirs[i] @ dirs[j] < cos for j in picked):
+            picked.append(int(i))
+            if len(picked) == count:
+                break
+    return np.array(picked, dtype=int)
+
+
+def exact_value(
+    mesh: Mesh, view: ExactView, measure: str, distance: float, resolution: int | str
+) -> tuple[float, float, dict[str, float]]:
+    """The exact value of ``measure`` for ``view``, its error estimate, and all exact
+    measures with theirs (`view_measures`). The heuristic is defined on its image's pixels
+    (error 0); VMI, the KL to the reference views' distribution, gets the KL estimate of
+    the view against that distribution (`_sweep.kl_error`; the reference's own error is
+    not in it)."""
+    values = view_measures(mesh, view)
+    if measure == "vmi":
+        ref = _vmi.exact_reference(mesh, distance, resolution)
+        values["vmi"] = float(kl(view.solid_angles, ref))
+        values["vmi_error"] = kl_error(view, ref)  # the view's part (not the reference's)
+    error = values.get(f"{measure}_error", 0.0)  # the heuristic is exact on its image
+    return values[measure], float(error), values
+
+
+def choose(
+    values: Float[np.ndarray, " n"],
+    errors: Float[np.ndarray, " n"],
+    soft_values: Float[np.ndarray, " n"],
+    maximise: bool,
+    empty: np.ndarray | None = None,
+) -> int:
+    """The candidate `best_view` returns, from the exact ``values`` of the candidates, their
+    error estimates and their soft values: the best exact value (`_sweep.best_index`; a
+    view that sees nothing, ``empty``, only if all are), unless other candidates are tied
+    with it within the error bars, |a - b| <= err_a + err_b; then the one among those with
+    the best soft value (the first among equals). An error that is not known (NaN) counts
+    as 0: that candidate ties only with an equal value."""
+    v = np.asarray(values, np.float64).reshape(-1)
+    err = np.nan_to_num(np.abs(np.asarray(errors, np.float64).reshape(-1)), nan=0.0)
+    e = np.zeros(len(v), bool) if empty is None else np.asarray(empty, bool).reshape(-1)
+    best = best_index(v, maximise, e)
+    if e[best] or not np.isfinite(v[best]):
+        return best
+    with np.errstate(invalid="ignore"):
+        tied = ~e & np.isfinite(v) & (np.abs(v - v[best]) <= err + err[best])
+    idx = np.flatnonzero(tied)  # holds best
+    return int(idx[best_index(np.asarray(soft_values, np.float64)[idx], maximise)])
+
+
+def best_view(
+    mesh,
+    measure: str = "kl",
+    *,
+    starts: int = 16,
+    solver: optx.AbstractMinimiser | None = None,
+    distance=None,
+    model: SoftModel | None = None,
+    coarse: int = 642,
+    separation: float | None = None,
+    rescore: int = 4,
+    max_steps: int = 100,
+    resolution: int | str = "auto",
+    progress: Callable[[str], None] | None = None,
+) -> BestView:
+    """Best viewpoint of ``mesh`` for ``measure`` by multi-start gradient search.
+
+    Args:
+        mesh: a `Mesh` or anything `load_mesh` reads.
+        measure: "kl" (default), "entropy", "entropy_background", "heuristic" (a soft
+            surrogate in the search, exact in the final score) or "vmi" (reference views
+            of `vpq_jax._search._vmi`).
+        starts: number of starts, optimised together under `jax.vmap`.
+        solver: any optimistix minimiser; ``optx.BFGS(rtol=1e-3, atol=1e-6)`` by default.
+        distance: eye distance in bounding radii: None (3), a number, or a (min, max) pair
+            within which the distance is optimised too.
+        model: a prebuilt `SoftModel` of this mesh (default: `build_model`, a model with a
+            third of `SoftModel.build`'s occlusion rays).
+        coarse: Fibonacci directions of the coarse sweep that picks the starts.
+        separation: minimum angle between starts, radians (default: twice the coarse
+            spacing, ``2 sqrt(4 pi / coarse)``).
+        rescore: how many of the best distinct end points are scored exactly.
+        max_steps: solver steps per start.
+        resolution: the exact pass's: ``"auto"`` (converged values; the heuristic and
+            ``view`` from a 512x512 image) or an item buffer of that many pixels a side.
+        progress: called with the name of each stage as it starts.
+
+    Raises:
+        VPQError: unknown measure, bad counts, resolution or distances; `MeshError` for
+            bad meshes.
+        EmptyViewError: no exactly re-scored candidate sees the mesh (a flat mesh whose
+            coarse sweep lies in its plane).
+    """
+    t_start = time.perf_counter()
+    check_measure(measure)
+    for name, v, low in (
+        ("starts", starts, 1),
+        ("coarse", coarse, 1),
+        ("rescore", rescore, 1),
+        ("max_steps", max_steps, 1),
+    ):
+        check_int(name, v, low)
+    resolution = check_resolution("resolution", resolution, 8)
+    if starts > coarse:
+        raise VPQError(f"starts ({starts}) cannot exceed the coarse sweep's {coarse} views")
+    lo, hi = distance_bounds(distance)
+    mesh = load_mesh(mesh)
+    solver = _minimise.default_solver() if solver is None else solver
+    note = progress or (lambda stage: None)
+    timings: dict[str, float] = {}
+
+    mid = 0.5 * (lo + hi)
+    # the exact pass's score programs, scene and geometry (crossing curves, coinciding
+    # faces), prepared in a thread from the start: the model is built and searched
+    # meanwhile, and the re-scoring finds them ready
+    exact_calls = [lambda: compile_scores(mesh), lambda: renderer(mesh).geometry()]
+    with _Background(exact_calls) as exact_ready:
+        t0 = time.perf_counter()
+        model = model_for(mesh, model, mid, note)
+        timings["build"] = time.perf_counter() - t0
+        maximise = MAXIMISE[measure]
+        sign = -1.0 if maximise else 1.0
+
+        note("starts")
+        t0 = time.perf_counter()
+        smodel, name = search_model(model, measure, mid)
+        dtype = model.center.dtype
+        bounds = jnp.asarray([lo, hi], dtype)
+        names, coef = _program(name, sign)
+        coef = jnp.asarray(coef, dtype)
+        p = 4 if hi > lo else 3
+        host = smodel._kernel_unusable(jnp.zeros((1, 3))) is None and "heuristic" not in names
+        token = _kernel_jax.register_model(smodel) if host else None
+        # compile the search and the exact scores while the coarse sweep runs (XLA compiles
+        # without the GIL; the sweep is numba's); the calls below then find them compiled
+        search_args = (smodel.center, smodel.radius, jnp.zeros((int(starts), p), dtype), bounds)
+        resolution_arg = jnp.asarray(float(smodel.resolution), dtype)
+        search_args += (coef, token, resolution_arg, solver, names, int(max_steps))
+        calls = [lambda: _search_host.lower(*search_args).compile()] if host else []
+        with _Background(calls) as compiling:
+            dirs = sphere_points(int(coarse))
+            coarse_eyes = mesh.center + mid * mesh.radius * dirs
+            values = np.asarray(smodel.sweep(coarse_eyes, names=(name,))[name])
+            sep = 2.0 * np.sqrt(4.0 * np.pi / coarse) if separation is None else float(separation)
+            picked = pick_separated(dirs, sign * values, int(starts), sep)
+            timings["starts"] = time.perf_counter() - t0
+
+            note("optimise")
+            t0 = time.perf_counter()
+            s0 = 0.0  # the middle of the distance range
+            y0s = _minimise.initial(jnp.asarray(dirs[picked], dtype), hi > lo, s0)
+            if host:
+                compiling.wait(0)
+                traces, ends, paths = _search_host(
+                    smodel.center, smodel.radius, y0s, bounds, coef, token, resolution_arg,
+                    solver, names, int(max_steps),
+                )  # fmt: skip
+            else:
+                traces, ends, paths = _search(
+                    smodel, y0s, bounds, coef, solver, names, int(max_steps)
+                )
+            ends = np.asarray(ends, np.float64)
+            final_values = soft_values(smodel, ends, name, coarse_eyes)
+            timings["optimise"] = time.perf_counter() - t0
+
+            note("rescore")
+            t0 = time.perf_counter()
+            ok = np.isfinite(final_values) & np.all(np.isfinite(ends), axis=1)
+            end_dirs = ends - mesh.center
+            end_dirs /= np.linalg.norm(end_dirs, axis=1, keepdims=True)
+            score = np.where(ok, sign * final_values, np.inf)
+            best = pick_separated(end_dirs, score, int(rescore), np.radians(0.5))
+            best = best[ok[best]]
+            cand = np.concatenate([ends[best], coarse_eyes[picked[:1]]])
+            exact_ready.wait(len(exact_calls) - 1)
+            scored = []
+            for e in cand:
+                view = exact_view(mesh, e, resolution=resolution)
+                scored.append((*exact_value(mesh, view, measure, mid, resolution), view))
+            exact_vals = np.array([s[0] for s in scored])
+            exact_errs = np.array([s[1] for s in scored])
+            empty = np.array([s[2]["visible_faces"] == 0 for s in scored])
+            if empty.all():
+                raise EmptyViewError(
+                    f"none of the {len(cand)} candidate views sees the mesh (a flat mesh seen "
+                    "edge-on from every start?); use a larger coarse sweep"
+                )
+            soft_cand = np.concatenate([final_values[best], values[picked[:1]]])
+            win = choose(exact_vals, exact_errs, soft_cand, maximise, empty)
+            timings["rescore"] = time.perf_counter() - t0
+
+        eye = cand[win]
+        rel = eye - mesh.center
+        dist = float(np.linalg.norm(rel))
+        soft_at = float(soft_cand[win])
+        return BestView(
+            eye=eye,
+            direction=rel / dist,
+            distance=dist / mesh.radius,
+            value=soft_at,
+            exact_value=float(exact_vals[win]),
+            exact_error=float(exact_errs[win]),
+            exact=scored[win][2],
+            measure=measure,
+            maximise=maximise,
+            start_eyes=coarse_eyes[picked],
+            start_values=values[picked],
+            final_eyes=ends,
+            final_values=final_values,
+            statuses=_minimise.status_names(traces.result),
+            iterations=np.asarray(traces.steps),
+            trace=np.asarray(paths, np.float64),
+            candidate_eyes=cand,
+            candidate_values=exact_vals,
+            candidate_errors=exact_errs,
+            candidate_soft_values=soft_cand,
+            coarse_eyes=coarse_eyes,
+            coarse_values=values,
+            view=scored[win][3],
+            seconds=time.perf_counter() - t_start,
+            timings=timings,
+        )

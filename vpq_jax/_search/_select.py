@@ -1,0 +1,419 @@
+"""n-view selection by the mixture KL (Sbert et al. 2005, Sec. 3, Eq. 6).
+
+Greedy: the first view is the minimum-KL candidate; each further view is the candidate
+whose mixture with the views already chosen, (sum_j p(.|v_j) + p(.|v)) / (k + 1), has the
+least KL to the true area distribution q. ``refine`` moves each new view by gradient
+descent on that mixture KL (earlier views fixed); ``joint`` then optimises all views
+together. Search values come from the soft model; the chosen views are re-scored exactly
+(converged values by default, each with an error estimate).
+
+A view that sees nothing has no distribution: it is left out of a mixture (as in
+`mixture_kl`), a candidate that sees nothing scores +inf, a faint one (under a pixel) the
+soft KL's penalty (`_soft.finish`), and a view whose exact view is empty is never chosen.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+from jaxtyping import Array, Float
+
+from .._errors import EmptyViewError, VPQError, check_int, check_resolution
+from .._exact._sweep import ERROR_MEASURES, measure_errors, view_measures
+from .._exact._view import ExactView, exact_view
+from .._geometry._mesh import Mesh, load_mesh
+from .._geometry._viewpoints import ICOSPHERE_COUNTS, sphere_points
+from .._measures._formulas import mixture_kl, plogq, safe_normalise
+from .._soft._model import SoftModel
+from . import _minimise
+from ._best_view import distance_bounds, model_for
+
+DEFAULT_THRESHOLD = 0.01  # nats; used when neither n nor threshold is given
+# Default bound on the number of views (n, or max_views in threshold mode): each view is
+# refined by gradient, rendered exactly and pictured, so 10000 views run for hours.
+MAX_N = 64
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Selection:
+    """Result of `select_views`.
+
+    Attributes:
+        eyes, directions: (n, 3) chosen eyes (world) and unit directions, in order.
+        kl_curve: (n,) soft mixture KL after each added view (the paper's Fig. 8).
+        exact_kl_curve: (n,) the same from the exact pass at the greedy eyes (converged
+            under ``resolution="auto"``); exact_kl_curve_errors: (n,) their error estimates
+            (`mixture_error`; NaN without ``errors``).
+        greedy_eyes: (n, 3) the greedy (and refined) views, before joint optimisation;
+            ``eyes`` is the same unless the joint optimisation was kept.
+        exact_kl, exact_kl_error: exact mixture KL of ``eyes`` and its error estimate.
+        exact_values, exact_errors: (n,) exact KL of each of ``eyes`` alone and its error
+            estimate (`vpq_jax.view_measures`).
+        increases: indices of the steps at which the mixture KL went up (soft).
+        stop: why selection stopped: "n", "threshold" or "max_views".
+        joint: None, or the joint optimisation's soft and exact mixture KL before and
+            after (with the exact values' error estimates) and whether it was kept (only if
+            it did not raise the exact mixture KL).
+        seconds, timings: wall time in total and per stage.
+    """
+
+    eyes: Float[np.ndarray, "n 3"]
+    directions: Float[np.ndarray, "n 3"]
+    kl_curve: Float[np.ndarray, " n"]
+    exact_kl_curve: Float[np.ndarray, " n"]
+    exact_kl_curve_errors: Float[np.ndarray, " n"]
+    greedy_eyes: Float[np.ndarray, "n 3"]
+    exact_kl: float
+    exact_kl_error: float
+    exact_values: Float[np.ndarray, " n"]
+    exact_errors: Float[np.ndarray, " n"]
+    increases: list[int]
+    stop: str
+    joint: dict | None
+    seconds: float
+    timings: dict[str, float]
+
+    def summary(self) -> dict:
+        return {
+            "eyes": self.eyes.tolist(),
+            "directions": self.directions.tolist(),
+            "kl_curve": self.kl_curve.tolist(),
+            "exact_kl_curve": self.exact_kl_curve.tolist(),
+            "exact_kl_curve_errors": self.exact_kl_curve_errors.tolist(),
+            "greedy_eyes": self.greedy_eyes.tolist(),
+            "exact_kl": self.exact_kl,
+            "exact_kl_error": self.exact_kl_error,
+            "exact_values": self.exact_values.tolist(),
+            "exact_errors": self.exact_errors.tolist(),
+            "increases": self.increases,
+            "stop": self.stop,
+            "joint": self.joint,
+            "seconds": self.seconds,
+            "timings": self.timings,
+        }
+
+
+def _p(model: SoftModel, e: Array) -> Array:
+    """Soft distribution p(.|v) over faces (internal order) at eye ``e``."""
+    return model.distribution(e)[0]
+
+
+def _kl_q(model: SoftModel, mix: Array) -> Array:
+    """KL of a mixture over faces (internal order) to q = A / A_T. The mixture is
+    normalised, so views that see nothing (p = 0) are left out of it, as in `mixture_kl`;
+    +inf if no view sees anything."""
+    m = safe_normalise(mix)
+    return jnp.where(mix.sum() > 0, (plogq(m, m) - m * model.log_q).sum(), jnp.inf)
+
+
+@eqx.filter_jit
+def _mixture_scores(model: SoftModel, eyes: Array, total: Array, count: Array) -> Array:
+    """Mixture KL of (total + p(.|e)) / (count + 1) for every candidate eye, plus the
+    candidate's faintness penalty (+inf for a candidate that sees nothing)."""
+    return jax.lax.map(lambda e: _added_value(model, total, count, e), eyes, batch_size=16)
+
+
+def _added_value(model: SoftModel, total: Array, count: Array, e: Array) -> Array:
+    """Soft mixture KL once the view from ``e`` joins ``count`` views whose distributions
+    sum to ``total``, plus the new view's faintness penalty."""
+    p, penalty = model.distribution(e)
+    return _kl_q(model, (total + p) / (count + 1.0)) + penalty
+
+
+@eqx.filter_jit
+def _distribution(model: SoftModel, e: Array) -> tuple[Array, Array]:
+    return model.distribution(e)
+
+
+def _eye(model, y, bounds):
+    return _minimise.eye(y, model.center, model.radius, bounds)
+
+
+@eqx.filter_jit
+def _refine(model, y0, total, count, bounds, solver, max_steps: int):
+    def fn(y, args):
+        m, t, c, b = args
+        return _added_value(m, t, c, _eye(m, y, b)) + _minimise.radial_penalty(y)
+
+    tr = _minimise.minimise_many(fn, solver, y0[None], (model, total, count, bounds), max_steps)
+    e = _eye(model, tr.y[0], bounds)
+    return tr, e, _added_value(model, total, count, e)
+
+
+def _set_value(model: SoftModel, eyes: Array) -> Array:
+    """Soft mixture KL of a set of eyes (n, 3), plus the views' faintness penalties."""
+    p, penalty = jax.vmap(model.distribution)(eyes)
+    return _kl_q(model, p.mean(axis=0)) + penalty.sum()
+
+
+@eqx.filter_jit
+def _joint(model, ys, bounds, solver, max_steps: int):
+    def fn(y, args):
+        m, b = args
+        y = y.reshape(-1, 3)
+        eyes = jax.vmap(lambda yi: _eye(m, yi, b))(y)
+        return _set_value(m, eyes) + jax.vmap(_minimise.radial_penalty)(y).sum()
+
+    tr = _minimise.minimise_many(fn, solver, ys.reshape(1, -1), (model, bounds), max_steps)
+    eyes = jax.vmap(lambda yi: _eye(model, yi, bounds))(tr.y.reshape(-1, 3))
+    return tr, eyes
+
+
+@eqx.filter_jit
+def _set_kl(model, eyes):
+    return _set_value(model, eyes)
+
+
+def check_selection(n, threshold, max_views, candidates, max_n: int = MAX_N) -> None:
+    """Check `select_views`'s counts before any work (`VPQError` naming the argument)."""
+    check_int("candidates", candidates, 2)
+    check_int("max_n", max_n, 1)
+    if n is not None:
+        check_int("n", n, 1)
+        if n > max_n:
+            raise VPQError(
+                f"n = {n} views is more than max_n = {max_n}: each view is refined, "
+                "rendered exactly and pictured; raise max_n (--max-n) to allow more"
+            )
+        if n > candidates:
+            raise VPQError(f"n = {n} views is more than the {candidates} candidates")
+    if threshold is not None and not (np.isfinite(threshold) and threshold >= 0):
+        raise VPQError(f"threshold must be a number >= 0, got {threshold!r}")
+    check_int("max_views", max_views, 1)
+    if n is None and max_views > max_n:
+        raise VPQError(
+            f"max_views = {max_views} is more than max_n = {max_n}; raise max_n (--max-n) "
+            "to allow more"
+        )
+
+
+def select_views(
+    mesh,
+    n: int | None = None,
+    *,
+    threshold: float | None = None,
+    max_views: int = 12,
+    candidates: int = 2562,
+    max_n: int = MAX_N,
+    refine: bool = True,
+    joint: bool = False,
+    distance=None,
+    model: SoftModel | None = None,
+    solver: optx.AbstractMinimiser | None = None,
+    max_steps: int = 60,
+    resolution: int | str = "auto",
+    errors: bool = True,
+    progress: Callable[[str], None] | None = None,
+) -> Selection:
+    """Greedy KL n-view selection (Sbert et al. 2005, Eq. 6).
+
+    Args:
+        mesh: a `Mesh` or anything `load_mesh` reads.
+        n: number of views; stop there.
+        threshold: stop when adding the best next view lowers the mixture KL by less
+            than this (nats); that view is not added. With neither n nor threshold,
+            ``threshold = DEFAULT_THRESHOLD``.
+        max_views: upper bound on the number of views in threshold mode (a larger n
+            wins).
+        candidates: candidate directions: icosphere vertices when the count is one of
+            12, 42, 162, 642, 2562, 10242, Fibonacci directions otherwise.
+        max_n: the most views allowed (n, or max_views in threshold mode), `MAX_N` = 64
+            unless raised; n can never exceed ``candidates``.
+        refine: move each newly added view by gradient descent on the mixture KL.
+        joint: after greedy selection, optimise all views together; kept only if the
+            exact mixture KL does not rise.
+        distance: eye distance in bounding radii (a number; default 3).
+        model, solver, max_steps: soft model (default `vpq_jax._search._best_view.build_model`),
+            optimistix minimiser (BFGS by default) and its step limit for refinement (twice
+            that for the joint optimisation).
+        resolution: the exact re-scoring's: ``"auto"`` (converged values) or an item
+            buffer of that many pixels a side.
+        errors: estimate the exact values' errors (for an item buffer this computes the
+            converged views too); without, the ``*_error`` fields are NaN.
+        progress: called with a stage name as each starts.
+
+    Raises:
+        VPQError: bad counts, threshold, resolution or distance; `MeshError` for bad
+            meshes.
+        EmptyViewError: no candidate view sees the mesh (a flat mesh seen edge-on from
+            every candidate).
+    """
+    t_start = time.perf_counter()
+    check_selection(n, threshold, max_views, candidates, max_n)
+    resolution = check_resolution("resolution", resolution, 8)
+    if n is not None and n > max_views:
+        max_views = int(n)
+    if n is None and threshold is None:
+        threshold = DEFAULT_THRESHOLD
+    lo, hi = distance_bounds(distance)
+    if hi > lo:
+        raise VPQError("select_views takes a fixed distance (a number), not a range")
+    mesh = load_mesh(mesh)
+    solver = _minimise.default_solver() if solver is None else solver
+    note = progress or (lambda stage: None)
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    model = model_for(mesh, model, lo, note)
+    timings["build"] = time.perf_counter() - t0
+
+    dtype = model.center.dtype
+    kind = "icosphere" if candidates in ICOSPHERE_COUNTS else "fibonacci"
+    dirs = sphere_points(int(candidates), kind)
+    cand = jnp.asarray(mesh.center + lo * mesh.radius * dirs, dtype)
+    bounds = jnp.asarray([lo, lo], dtype)
+    total = jnp.zeros(model.log_q.shape, dtype)
+    chosen: list[np.ndarray] = []
+    exact_rows: list[ExactView] = []  # the exact view of each chosen one
+    curve: list[float] = []
+    increases: list[int] = []
+    stop = "max_views" if n is None else "n"
+    excluded = np.zeros(len(cand), bool)  # candidates whose exact view sees nothing
+    fixed = 0.0  # faintness penalties of the chosen views (0 unless faint)
+    t0 = time.perf_counter()
+    target = int(n) if n is not None else int(max_views)
+    while len(chosen) < target:
+        note(f"view {len(chosen) + 1}")
+        count = jnp.asarray(float(len(chosen)), dtype)
+        scores = np.asarray(_mixture_scores(model, cand, total, count), np.float64) + fixed
+        scores[excluded] = np.inf
+        best = int(np.argmin(scores))
+        if not np.isfinite(scores[best]):
+            raise EmptyViewError(
+                f"none of the {len(cand)} candidate views sees the mesh (a flat mesh seen "
+                "edge-on from every candidate?); use more candidates"
+            )
+        picks = [(np.asarray(cand[best], np.float64), float(scores[best]))]
+        if refine:
+            y0 = jnp.asarray(dirs[best], dtype)
+            _, e, refined = _refine(model, y0, total, count, bounds, solver, int(max_steps))
+            refined = float(refined) + fixed
+            if np.isfinite(refined) and refined <= picks[0][1]:
+                picks.insert(0, (np.asarray(e, np.float64), refined))
+        if chosen and threshold is not None and curve[-1] - picks[0][1] < threshold:
+            stop = "threshold"
+            break
+        seen = _first_seen(mesh, picks, resolution)
+        if seen is None:  # the soft model saw a view the exact pass does not: never pick it
+            excluded[best] = True
+            continue
+        eye, value, view = seen
+        if chosen and value > curve[-1]:
+            increases.append(len(chosen))
+        chosen.append(eye)
+        exact_rows.append(view)
+        curve.append(value)
+        p, penalty = _distribution(model, jnp.asarray(eye, dtype))
+        total, fixed = total + p, fixed + float(penalty)
+    timings["greedy"] = time.perf_counter() - t0
+
+    eyes = np.array(chosen)
+    greedy_eyes = eyes.copy()
+    note("exact")
+    t0 = time.perf_counter()
+    curve_rows = [_mixture(mesh, exact_rows[: i + 1], errors) for i in range(len(eyes))]
+    exact_curve, curve_errors = (np.array(c) for c in zip(*curve_rows, strict=True))
+    exact_views, exact_kl, exact_kl_error = exact_rows, exact_curve[-1], curve_errors[-1]
+    timings["exact"] = time.perf_counter() - t0
+    joint_info = None
+    if joint and len(eyes) > 1:
+        note("joint")
+        t0 = time.perf_counter()
+        rel = eyes - mesh.center
+        ys = jnp.asarray(rel / np.linalg.norm(rel, axis=1, keepdims=True), dtype)
+        tr, jeyes = _joint(model, ys, bounds, solver, int(max_steps) * 2)
+        jeyes = np.asarray(jeyes, np.float64)
+        soft_before = float(_set_kl(model, jnp.asarray(eyes, dtype)))
+        soft_after = float(_set_kl(model, jnp.asarray(jeyes, dtype)))
+        jviews = [exact_view(mesh, e, resolution=resolution) for e in jeyes]
+        exact_before = float(exact_curve[-1])
+        exact_after, after_error = _mixture(mesh, jviews, errors)
+        sees = all(v.solid_angles.sum() > 0 for v in jviews)  # never trade a view for none
+        kept = bool(sees and np.isfinite(exact_after) and exact_after <= exact_before)
+        joint_info = {
+            "soft_before": soft_before,
+            "soft_after": soft_after,
+            "exact_before": exact_before,
+            "exact_before_error": float(curve_errors[-1]),
+            "exact_after": exact_after,
+            "exact_after_error": after_error,
+            "kept": kept,
+            "steps": int(tr.steps[0]),
+            "status": _minimise.status_names(tr.result)[0],
+        }
+        if kept:
+            eyes, exact_views, exact_kl, exact_kl_error = jeyes, jviews, exact_after, after_error
+        timings["joint"] = time.perf_counter() - t0
+
+    singles = [view_measures(mesh, v, errors=errors) for v in exact_views]
+    rel = eyes - mesh.center
+    return Selection(
+        eyes=eyes,
+        directions=rel / np.linalg.norm(rel, axis=1, keepdims=True),
+        kl_curve=np.array(curve),
+        exact_kl_curve=exact_curve,
+        exact_kl_curve_errors=curve_errors,
+        exact_values=np.array([m["kl"] for m in singles]),
+        exact_errors=np.array([m.get("kl_error", np.nan) for m in singles]),
+        greedy_eyes=greedy_eyes,
+        exact_kl=float(exact_kl),
+        exact_kl_error=float(exact_kl_error),
+        increases=increases,
+        stop=stop,
+        joint=joint_info,
+        seconds=time.perf_counter() - t_start,
+        timings=timings,
+    )
+
+
+def _first_seen(
+    mesh: Mesh, picks: list[tuple[np.ndarray, float]], resolution: int | str
+) -> tuple[np.ndarray, float, ExactView] | None:
+    """The first (eye, value) of ``picks`` whose exact view sees the mesh, with that view;
+    None if none does."""
+    for eye, value in picks:
+        view = exact_view(mesh, eye, resolution=resolution)
+        if view.solid_angles.sum() > 0:
+            return eye, value, view
+    return None
+
+
+def _mixture(mesh: Mesh, views: list[ExactView], errors: bool) -> tuple[float, float]:
+    """The exact mixture KL of ``views`` and (with ``errors``) its `mixture_error`, else
+    NaN."""
+    value = float(mixture_kl(np.stack([v.solid_angles for v in views]), mesh.area_fractions))
+    return value, mixture_error(mesh, views, value) if errors else float("nan")
+
+
+def _per_view(sa: Float[np.ndarray, "views faces"]) -> Float[np.ndarray, " faces"]:
+    """Sum of the views' distributions over faces (a view that sees nothing adds nothing,
+    as in `mixture_kl`): the mixture, up to a scale that no measure of `_sweep` sees."""
+    total = sa.sum(axis=1, keepdims=True)
+    return (sa / np.where(total > 0, total, 1.0)).sum(axis=0)
+
+
+def mixture_error(mesh: Mesh, views: list[ExactView], value: float) -> float:
+    """Error estimate of the exact mixture KL ``value`` of ``views``. The converged
+    mixture is one view to `measure_errors`: its solid angles the sum of the converged
+    views' distributions, its change from the next coarser level (``step``) the sum's
+    change when each view's solid angles drop theirs (each view renormalised, as the
+    mixture weighs views by their distributions). For item buffers, plus the distance of
+    ``value`` from the converged mixture KL (computing the converged views)."""
+    conv = [v.converged_view() for v in views]
+    fine = np.stack([c.solid_angles for c in conv])
+    if not np.any(fine > 0):
+        return 0.0
+    coarse = np.stack([np.maximum(c.solid_angles - c.step, 0.0) for c in conv])
+    mix, mix_coarse = _per_view(fine), _per_view(coarse)
+    as_view = dataclasses.replace(conv[0], solid_angles=mix, step=mix - mix_coarse)
+    # a converged view's estimate needs no values (`measure_errors`)
+    error = measure_errors(mesh, as_view, dict.fromkeys(ERROR_MEASURES, np.nan))["kl_error"]
+    if any(c is not v for c, v in zip(conv, views, strict=True)):
+        error += abs(value - float(mixture_kl(fine, mesh.area_fractions)))
+    return float(error)

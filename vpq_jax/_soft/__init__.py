@@ -1,0 +1,1 @@
+"""The differentiable soft visibility model: geometry, occlusion masks, evaluation backends."""

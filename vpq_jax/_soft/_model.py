@@ -1,0 +1,565 @@
+"""The differentiable soft visibility model: per-face visible solid angles as a JAX function
+of the eye.
+
+a_i(V) = Omega_i(V) * vis_i(V): Omega_i is the unoccluded solid angle of the face's side
+that looks at V (`_solid_angle`), vis_i that side's visible fraction interpolated from
+occlusion masks precomputed at M sample viewpoints (`_occlusion`). The interpolation uses
+the k sample directions nearest to the eye's direction u with weights
+
+    w_j = exp(kappa (u.d_j - 1)) - exp(kappa (u.d_(k+1) - 1))   (j = 1..k),
+
+which fall to 0 as a sample leaves the k-neighbourhood (continuous in u), and
+vis_i = sum_j w_j m_ij / sum_j w_j, from the mask of the side of face i that the eye
+sees (`_occlusion.side_masks` fills the entries a side could not be measured from).
+
+Build once on the host (`SoftModel.build`), then query with cheap jitted calls. The model
+is an `equinox.Module`: pass it as an argument to jitted functions (as `sweep` does) rather
+than closing over it, so that its arrays are not baked into the compiled program.
+"""
+
+from __future__ import annotations
+
+import time
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float, Int, UInt8
+
+from .._constants import tol
+from .._geometry._mesh import Mesh, check_frame
+from .._geometry._viewpoints import DEFAULT_DISTANCE_FACTOR, sphere_points
+from .._measures._formulas import plogq, safe_normalise
+from .._memory import require_soft_build
+from . import _kernel, _kernel_jax
+from ._occlusion import LEVELS, MaskBuilder, is_closed, sample_points, side_masks
+from ._solid_angle import FaceTable, facing_back, signed_solid_angles, smooth_abs, split_faces
+
+SOFT_MEASURES = ("entropy", "entropy_background", "kl", "heuristic")
+SWEEP_BACKENDS = ("auto", "jax", "kernel")
+DEFAULT_POINTS = 8192
+RAY_BUDGET = 130_000_000  # default samples x points
+FOUR_PI = 4.0 * np.pi
+LOG_FOUR_PI = float(np.log(FOUR_PI))  # a Python float: weakly typed in JAX
+
+
+class SoftModel(eqx.Module):
+    """Soft visible solid angles of one mesh. Build with `SoftModel.build`."""
+
+    # Faces are held in an internal order: those with the exact form first, then those with
+    # the point form (`order[i]` is the mesh face at internal position i). Per-face arrays
+    # below use the internal order; `solid_angles` returns mesh order.
+    exact_faces: FaceTable
+    point_faces: FaceTable
+    order: Int[Array, " faces"]
+    inverse: Int[Array, " faces"]
+    log_q: Float[Array, " faces"]  # log(A_i / A_T), 0 for degenerate faces
+    valid: Float[Array, " faces"]  # 1 for non-degenerate faces
+    front_masks: UInt8[Array, "samples faces"]  # visibility of the front sides
+    back_masks: UInt8[Array, "samples faces"]  # of the back sides; (samples, 0) if closed
+    sample_dirs: Float[Array, "samples 3"]
+    center: Float[Array, "3"]
+    radius: Float[Array, ""]
+    closed: bool = eqx.field(static=True)
+    n_exact: int = eqx.field(static=True)  # faces with the exact form (first internally)
+    k: int = eqx.field(static=True)
+    kappa: float = eqx.field(static=True)
+    form: str = eqx.field(static=True)
+    width: float = eqx.field(static=True)
+    resolution: int = eqx.field(static=True)
+    # an array, not a static field: a static float would differ between two builds of the
+    # same mesh and make every jitted function that takes the model recompile
+    build_seconds: Float[Array, ""]
+
+    @staticmethod
+    def check(
+        mesh: Mesh,
+        *,
+        samples: int | None = None,
+        points: int | None = None,
+        k: int = 6,
+        width: float = 0.02,
+        dtype=jnp.float32,
+        threads: int = 2,
+    ) -> tuple[int, int]:
+        """Check `build`'s arguments, that ``dtype`` can hold the mesh's frame and that the
+        build fits in memory, before anything is allocated (`build` calls it; the CLI calls
+        it before it says that it builds). Returns the (samples, points) `build` uses."""
+        if samples is not None and (not isinstance(samples, (int, np.integer)) or samples < k + 1):
+            raise ValueError(f"samples must be an integer > k = {k}, got {samples!r}")
+        if not isinstance(k, (int, np.integer)) or k < 1:
+            raise ValueError(f"k must be a positive integer, got {k!r}")
+        if width < 0:
+            raise ValueError(f"width must be >= 0, got {width}")
+        check_frame(mesh, dtype, "the soft model")
+        count = _point_count(mesh, points)
+        if samples is None:
+            samples = int(np.clip(RAY_BUDGET // count, 642, 2562))
+        require_soft_build(mesh.num_faces, int(samples), count, threads)
+        return int(samples), count
+
+    @staticmethod
+    def build(
+        mesh: Mesh,
+        *,
+        samples: int | None = None,
+        points: int | None = None,
+        k: int = 6,
+        kappa: float | None = None,
+        form: str = "auto",
+        width: float = 0.02,
+        distance_factor: float = DEFAULT_DISTANCE_FACTOR,
+        resolution: int = 512,
+        seed: int = 0,
+        dtype=jnp.float32,
+        threads: int = 2,
+    ) -> SoftModel:
+        """Precompute the model for ``mesh``.
+
+        Args:
+            samples: M, number of sample viewpoints (Fibonacci directions) with masks.
+                Default: as many as a budget of `RAY_BUDGET` occlusion rays allows
+                (points x M), between 642 and 2562: 2562 up to ~50k faces, 1300 for lucy
+                (100k), 642 above 200k. Accuracy grows with M (on the TestScene,
+                Spearman rho of H against the exact pass was 0.970 at 642, 0.985 at 1282
+                and 0.993 at 2562 with the interpolation this one replaced), precompute
+                time and mask memory (M x F bytes per face side) linearly.
+            points: surface sample points for the masks (default max(F, 8192)); at least
+                one per non-degenerate face, the rest area-weighted.
+            k: sample directions interpolated per eye.
+            kappa: von Mises-Fisher concentration; default 2 / s^2 with s the mean
+                spacing of the sample directions, so the kernel's scale is one spacing.
+            form: "exact" (triangle solid angle), "point" (A cos / d^2 at the centroid) or
+                "auto" (exact for faces wider than `AUTO_EXACT_EXTENT` bounding radii,
+                point for the rest, whose relative error is then ~1e-6).
+            width: width of the edge-on smoothing of |Omega|, in units of cos(theta).
+            distance_factor: sample eyes at ``center + distance_factor * radius * d``.
+            resolution: image side the soft heuristic imitates (pixels).
+            seed: seed of the surface sample points.
+            dtype: float32 (default) or float64 (needs ``jax_enable_x64``).
+            threads: host threads casting the occlusion rays.
+        """
+        samples, count = SoftModel.check(
+            mesh, samples=samples, points=points, k=k, width=width, dtype=dtype, threads=threads
+        )
+        exact_idx, point_idx = split_faces(mesh, form)
+        order = np.concatenate([exact_idx, point_idx])
+        t0 = time.perf_counter()
+        dirs = sample_directions(int(samples))
+        if kappa is None:
+            kappa = 2.0 / (4.0 * np.pi / samples)
+        pts, owner = sample_points(mesh, count, seed)
+        closed = is_closed(mesh)
+        builder = MaskBuilder(mesh, pts, owner, closed)
+        vis, facing = builder.masks(distance_factor * dirs, threads=threads)
+        # the k-neighbourhood spans ~1.5 sample spacings; moving an eye at distance D by an
+        # angle a changes n . (E - c) by at most D a
+        reach = 1.5 * distance_factor * np.sqrt(4 * np.pi / len(dirs))
+        front_m, back_m = side_masks(vis[:, order], facing[:, order], closed, reach)
+        del vis, facing
+        if back_m is None:
+            back_m = np.zeros((len(dirs), 0), dtype=np.uint8)
+        q = mesh.face_areas / mesh.face_areas.sum()
+        log_q = np.log(np.where(q > 0, q, 1.0))
+        return SoftModel(
+            exact_faces=FaceTable.build(mesh, dtype, exact_idx),
+            point_faces=FaceTable.build(mesh, dtype, point_idx),
+            order=jnp.asarray(order, jnp.int32),
+            inverse=jnp.asarray(np.argsort(order), jnp.int32),
+            log_q=jnp.asarray(log_q[order], dtype),
+            valid=jnp.asarray(~mesh.degenerate[order], dtype),
+            front_masks=jnp.asarray(front_m),
+            back_masks=jnp.asarray(back_m),
+            sample_dirs=jnp.asarray(dirs, dtype),
+            center=jnp.asarray(mesh.center, dtype),
+            radius=jnp.asarray(mesh.radius, dtype),
+            closed=closed,
+            n_exact=len(exact_idx),
+            k=int(k),
+            kappa=float(kappa),
+            form=form,
+            width=float(width),
+            resolution=int(resolution),
+            build_seconds=jnp.asarray(time.perf_counter() - t0, jnp.float32),
+        )
+
+    def _magnitude(self, omega: Array, inv_scale: Array) -> Array:
+        """|omega| smoothed at edge-on within ``width`` (plain |omega| for width 0)."""
+        if self.width == 0:
+            return jnp.abs(omega)
+        return smooth_abs(omega, inv_scale * (1.0 / self.width))
+
+    def kernel_rows(self) -> tuple[Array, ...]:
+        """The (point faces,) rows nx, ny, nz, cx, cy, cz, inv_nn, log_q the CPU kernel
+        reads (`_kernel.point_sums`)."""
+        t = self.point_faces
+        return (
+            t.n[0],
+            t.n[1],
+            t.n[2],
+            t.c[0],
+            t.c[1],
+            t.c[2],
+            t.inv_nn,
+            self.log_q[self.n_exact :],
+        )
+
+    @property
+    def num_faces(self) -> int:
+        return int(self.log_q.shape[0])
+
+    def local(self, eye: Float[Array, "3"]) -> Float[Array, "3"]:
+        """The eye in the normalised frame ((eye - center) / radius)."""
+        eye = jnp.asarray(eye, self.center.dtype)
+        if eye.shape != (3,):
+            raise ValueError(f"eye must have shape (3,), got {eye.shape}; vmap for batches")
+        return (eye - self.center) / self.radius
+
+    def _weights(self, eye: Float[Array, "3"]) -> tuple[Array, Array]:
+        """The k nearest sample views of ``eye`` and their normalised weights (scaled by
+        1 / LEVELS so that mask bytes multiply straight into fractions)."""
+        e = self.local(eye)
+        u = e / jnp.linalg.norm(e)
+        sims, idx = jax.lax.top_k(self.sample_dirs @ u, self.k + 1)
+        kern = jnp.exp(self.kappa * (sims - 1.0))
+        w = kern[: self.k] - kern[self.k]
+        return idx[: self.k], w / (LEVELS * jnp.maximum(w.sum(), 1e-30))
+
+    def _mask(self, masks: Array, idx: Array, w: Array, cols: slice) -> Array:
+        return sum(w[j] * masks[idx[j], cols].astype(w.dtype) for j in range(self.k))
+
+    def _visibility_part(self, idx: Array, w: Array, back: Array, cols: slice) -> Array:
+        """Visible fraction of the side of each face (internal columns ``cols``) that looks
+        at the eye (``back``: that side is the back; always 0 for closed meshes),
+        interpolated over the k nearest sample views from that side's mask."""
+        front = self._mask(self.front_masks, idx, w, cols)
+        if self.closed:
+            return jnp.where(back, 0.0, front)
+        return jnp.where(back, self._mask(self.back_masks, idx, w, cols), front)
+
+    def _groups(self) -> tuple[tuple[FaceTable, str, slice], ...]:
+        """(face table, solid-angle form, internal columns) of the two face groups."""
+        ne = self.n_exact
+        return (
+            (self.exact_faces, "exact", slice(0, ne)),
+            (self.point_faces, "point", slice(ne, None)),
+        )
+
+    def _parts(
+        self,
+        eye: Float[Array, "3"],
+        visibility: Array | None = None,
+        groups: tuple[tuple[FaceTable, str, slice], ...] | None = None,
+    ) -> list[Array]:
+        """Soft solid angles in the internal order, one array per face group (both groups
+        by default: [exact-form faces, point-form faces]); the measures sum each part on
+        its own (no concatenated temporary)."""
+        e = self.local(eye)
+        idx, w = self._weights(eye)
+        out = []
+        for table, form, cols in self._groups() if groups is None else groups:
+            omega, inv_scale = signed_solid_angles(table, e, form)
+            if visibility is None:
+                vis = self._visibility_part(idx, w, facing_back(table, e), cols)
+            else:
+                vis = visibility[cols]
+            out.append(self._magnitude(omega, inv_scale) * vis)
+        return out
+
+    def _internal(self, eye: Float[Array, "3"], visibility: Array | None = None) -> Array:
+        """Soft solid angles in the internal face order."""
+        return jnp.concatenate(self._parts(eye, visibility))
+
+    def distribution(self, eye: Float[Array, "3"]) -> tuple[Array, Array]:
+        """(p, penalty) at ``eye``: the soft distribution p(.|v) over the faces in the
+        internal order (zeros for a view that sees nothing), and what `finish` adds to the
+        KL for its faintness, -log w (0 unless the view is faint, +inf if it is empty).
+        The mixture KL of view selection is built from these."""
+        a = self._internal(eye)
+        s0 = a.sum()
+        px, _ = self._pixel_scale(eye)
+        penalty = jnp.where(s0 > 0, -jnp.log(faint_weight(s0, px)), jnp.inf)
+        return safe_normalise(a), penalty
+
+    def visibility(self, eye: Float[Array, "3"]) -> Float[Array, " faces"]:
+        """Soft visible fraction in [0, 1] of the side of each face that looks at ``eye``
+        (mesh face order)."""
+        e = self.local(eye)
+        idx, w = self._weights(eye)
+        parts = [
+            self._visibility_part(idx, w, facing_back(table, e), cols)
+            for table, _, cols in self._groups()
+        ]
+        return jnp.concatenate(parts)[self.inverse]
+
+    def unoccluded(self, eye: Float[Array, "3"]) -> Float[Array, " faces"]:
+        """Solid angles of the face sides facing ``eye`` without occlusion (two-sided),
+        in mesh face order."""
+        e = self.local(eye)
+        parts = [
+            self._magnitude(*signed_solid_angles(table, e, form))
+            for table, form, _ in self._groups()
+        ]
+        return jnp.concatenate(parts)[self.inverse]
+
+    def solid_angles(
+        self, eye: Float[Array, "3"], visibility: Float[Array, " faces"] | None = None
+    ) -> Float[Array, " faces"]:
+        """Soft visible solid angle of every face from ``eye`` (3,), steradians, in mesh
+        face order.
+
+        ``visibility`` (mesh face order) replaces the interpolated masks, e.g. exact visible
+        fractions at this eye from `exact_visibility`, held constant by the caller with
+        `jax.lax.stop_gradient`.
+        """
+        vis = None if visibility is None else jnp.asarray(visibility)[self.order]
+        return self._internal(eye, vis)[self.inverse]
+
+    def measures(
+        self, eye: Float[Array, "3"], names: tuple[str, ...] = SOFT_MEASURES
+    ) -> dict[str, Float[Array, ""]]:
+        """Soft measures ``names`` at one eye, from fused sums over faces (the heuristic's
+        extra per-face exponential is only computed when asked for)."""
+        _check_names(names)
+        groups = self._groups()
+        sums = self._sums(eye, self._parts(eye, groups=groups), groups, "heuristic" in names)
+        return self._finish(eye, sums, names)
+
+    def kernel_measures(
+        self, eye: Float[Array, "3"], token: Array, names: tuple[str, ...] = ("entropy", "kl")
+    ) -> dict[str, Float[Array, ""]]:
+        """`measures` with the point-form faces summed by the CPU kernel through a callback
+        with analytic derivatives (`_kernel_jax`; ``token = _kernel_jax.register(model)``,
+        taken outside jit): jit, vmap, grad and forward mode work, on CPU in float32 with
+        k = 6 only (see `_kernel_unusable`); no heuristic."""
+        if "heuristic" in names:
+            raise ValueError("kernel_measures does not compute the heuristic; use measures")
+        _check_names(names)
+        groups = self._groups()[:1]
+        idx, w = self._weights(eye)
+        sums = self._sums(eye, self._parts(eye, groups=groups), groups, False)
+        point = _kernel_jax.point_sums(self, token, self.local(eye), idx, w)
+        sums = sums + jnp.concatenate([point, jnp.zeros((1,), point.dtype)])
+        return self._finish(eye, sums, names)
+
+    def _pixel_scale(self, eye: Float[Array, "3"]) -> tuple[Array, Array]:
+        """`pixel_scale` at ``eye`` (world)."""
+        return pixel_scale(self.local(eye), self.resolution)
+
+    def _sums(
+        self,
+        eye: Float[Array, "3"],
+        parts: list[Array],
+        groups: tuple[tuple[FaceTable, str, slice], ...],
+        heuristic: bool,
+    ) -> Float[Array, "4"]:
+        """The sums over faces that the measures need, over the face groups ``groups``
+        (``parts``: their soft solid angles a_i): sum a, sum a log a, sum a log q and, for
+        the heuristic, sum_i valid_i (1 - exp(-a_i k)), the faces seen with pixel counts
+        P_i ~ a_i k (0 when ``heuristic`` is False)."""
+        zero = jnp.zeros((), self.log_q.dtype)
+        pairs = list(zip(parts, [g[2] for g in groups], strict=True))
+        s0 = sum((a.sum() for a, _ in pairs), zero)
+        s1 = sum((plogq(a, a).sum() for a, _ in pairs), zero)
+        s2 = sum(((a * self.log_q[cols]).sum() for a, cols in pairs), zero)
+        s3 = zero
+        if heuristic:
+            px, _ = self._pixel_scale(eye)
+            s3 = sum((((1.0 - jnp.exp(-a * px)) * self.valid[c]).sum() for a, c in pairs), zero)
+        return jnp.stack([s0, s1, s2, s3])
+
+    def _finish(
+        self, eye: Float[Array, "3"], sums: Float[Array, "4"], names: tuple[str, ...]
+    ) -> dict[str, Float[Array, ""]]:
+        """The measures ``names`` from the sums of `_sums`."""
+        px, omega_img = self._pixel_scale(eye)
+        out = finish(sums[:3], tuple(n for n in names if n != "heuristic"), px)
+        if "heuristic" in names:
+            out["heuristic"] = finish_heuristic(sums, self.valid.sum(), omega_img)
+        return {k: out[k] for k in names}
+
+    def measure(self, eye: Float[Array, "3"], name: str = "kl") -> Float[Array, ""]:
+        """One soft measure at ``eye``: "kl", "entropy", "entropy_background" or "heuristic"."""
+        if name not in SOFT_MEASURES:
+            raise ValueError(f"unknown measure {name!r}: use one of {SOFT_MEASURES}")
+        return self.measures(eye, (name,))[name]
+
+    def sweep(
+        self,
+        eyes: Float[Array, "views 3"],
+        batch_size: int = 16,
+        names: tuple[str, ...] = SOFT_MEASURES,
+        backend: str = "auto",
+    ) -> dict[str, Float[Array, " views"]]:
+        """Soft measures ``names`` (all by default) for many eyes, with memory bounded by
+        a few batch_size x faces temporaries whatever the number of views.
+
+        backend: "jax" runs the jitted JAX functions (`jax.lax.map` over batches of
+        ``batch_size`` views; any device and dtype); "kernel" computes the sums over faces
+        on the host (`vpq_jax._soft._host`: numpy and the numba CPU kernels of `_kernel`, the
+        same formulas, ~2x faster on CPU, forward only, and no per-mesh XLA program to
+        compile); "auto" (default) takes the kernel wherever it applies (arrays on CPU,
+        float32, k = 6, numba importable, eyes not traced) and JAX otherwise. The two
+        agree to float32 rounding (tests/test_kernel.py).
+        """
+        if not isinstance(eyes, jax.core.Tracer):
+            eyes = np.asarray(eyes, self.center.dtype)  # checked on the host: no programs
+            if eyes.ndim == 2 and eyes.shape[1] == 3 and not np.isfinite(eyes).all():
+                bad = int((~np.isfinite(eyes)).sum())
+                raise ValueError(f"eyes contain NaN or inf: {bad} values")
+        eyes = jnp.asarray(eyes, self.center.dtype)
+        if eyes.ndim != 2 or eyes.shape[1] != 3:
+            raise ValueError(f"eyes must have shape (views, 3), got {eyes.shape}")
+        names = tuple(names)
+        _check_names(names)
+        if backend not in SWEEP_BACKENDS:
+            raise ValueError(f"unknown sweep backend {backend!r}: use one of {SWEEP_BACKENDS}")
+        if backend == "jax":
+            return _sweep(self, eyes, int(batch_size), names)
+        reason = self._kernel_unusable(eyes)
+        if reason is None:
+            return _kernel_sweep(self, eyes, names)
+        if backend == "kernel":
+            raise ValueError(f"backend='kernel' cannot be used here: {reason}")
+        return _sweep(self, eyes, int(batch_size), names)
+
+    def _kernel_unusable(self, eyes: Array) -> str | None:
+        """Why the CPU kernel cannot run this sweep, or None if it can."""
+        if any(isinstance(x, jax.core.Tracer) for x in (eyes, self.log_q)):
+            return "the eyes or the model are traced (inside jit, vmap or grad)"
+        if self.log_q.dtype != jnp.float32:
+            return f"the model is {self.log_q.dtype} (the kernel is float32)"
+        if self.k != 6:
+            return f"the model interpolates k = {self.k} sample views (the kernel does 6)"
+        platforms = {d.platform for d in self.log_q.devices()}
+        if platforms != {"cpu"}:
+            return f"the model's arrays are on {sorted(platforms)}, not the CPU"
+        if not _kernel.available():
+            return "numba is not installed"
+        return None
+
+
+def finish(
+    sums: Float[Array, "3 ..."], names: tuple[str, ...], px: Array, xp=jnp
+) -> dict[str, Array]:
+    """Entropy, KL and entropy with background (those in ``names``) from the sums over faces
+    s0 = sum a_i, s1 = sum a_i log a_i and s2 = sum a_i log q_i: with p_i = a_i / s0,
+    H = log s0 - s1 / s0, KL = s1 / s0 - log s0 - s2 / s0; with a_0 = 4 pi - s0 over 4 pi,
+    H_0 = log 4 pi - (s1 + a_0 log a_0) / 4 pi. ``px``: pixels per steradian of the image
+    the model imitates (`pixel_scale`). ``xp``: `jax.numpy` (default), or `numpy` for sums
+    computed on the host (no XLA program to compile).
+
+    A view that sees nothing (s0 = 0) has the empty-view values H = H_0 = 0, KL = +inf.
+    So that the soft measures reach them continuously (an edge-on view of a flat mesh must
+    not be rewarded), a view expected to cover n = s0 px < 1 pixel (`tol.faint_view`) is
+    faded: H is multiplied by w = n (2 - n) and KL raised by -log w, both C^1 at n = 1, so
+    H -> 0 and KL -> +inf as n -> 0 (H_0 -> 0 by itself). Gradients are finite everywhere
+    (double `where`; n is floored at `tol.faint_floor` inside the fade)."""
+    s0, s1, s2 = sums[0], sums[1], sums[2]
+    ok = s0 > 0
+    s0s = xp.where(ok, s0, 1.0)
+    log_s0 = xp.log(s0s)
+    w = faint_weight(s0, px, xp)
+    out = {}
+    if "entropy" in names:
+        out["entropy"] = xp.where(ok, w * (log_s0 - s1 / s0s), 0.0)
+    if "kl" in names:
+        out["kl"] = xp.where(ok, s1 / s0s - log_s0 - s2 / s0s - xp.log(w), xp.inf)
+    if "entropy_background" in names:
+        a0 = xp.maximum(FOUR_PI - s0, 0.0)
+        seen = a0 > 0
+        a0_log_a0 = xp.where(seen, a0 * xp.log(xp.where(seen, a0, 1.0)), 0.0)  # plogq
+        h0 = LOG_FOUR_PI - (s1 + a0_log_a0) / FOUR_PI  # >= 0 but for rounding
+        out["entropy_background"] = xp.where(ok, xp.maximum(h0, 0.0), 0.0)
+    return out
+
+
+def finish_heuristic(sums: Float[Array, "4 ..."], valid: Array, omega_img: Array, xp=jnp):
+    """The soft heuristic (Eq. 1: fraction of the faces seen + projected area / image
+    area) from the sums s0 and s3 (`SoftModel._sums`), ``valid`` non-degenerate faces and
+    the image's solid angle; 0 for a view that sees nothing (s0 = 0; the CPU kernels'
+    floor of a_i at 1e-30 leaves s3 ~ 1e-24 there)."""
+    value = sums[3] / valid + sums[0] / omega_img
+    return xp.where(sums[0] > 0, value, 0.0)
+
+
+def faint_weight(s0: Array, px: Array, xp=jnp) -> Array:
+    """The fade w of `finish` for a view of total soft solid angle ``s0`` and ``px`` pixels
+    per steradian: w = n (2 - n) for n = s0 px / `tol.faint_view` below 1 (n floored at
+    `tol.faint_floor`), else 1; also 1 where s0 = 0 (the empty view is the caller's)."""
+    n = xp.clip(s0 * px, tol.faint_floor, tol.faint_view) / tol.faint_view
+    return xp.where(s0 > 0, n * (2.0 - n), 1.0)
+
+
+def finite_kl(kl: Array) -> Array:
+    """``kl`` with +inf (a view, or set of views, that sees nothing) replaced by the fade's
+    largest penalty, -log w at `tol.faint_floor` pixels (~45 nats): for objectives that add
+    up views and must stay finite (one edge-on keyframe must not make a camera path's
+    objective infinite). The gradient there is 0, as at the empty view itself."""
+    n = tol.faint_floor / tol.faint_view
+    return jnp.where(jnp.isfinite(kl), kl, -float(np.log(n * (2.0 - n))))
+
+
+def pixel_scale(e: Float[Array, "*views 3"], resolution, xp=jnp) -> tuple[Array, Array]:
+    """(pixels per steradian, image solid angle) of the image the soft heuristic and the
+    fade of `finish` imitate: ``resolution``^2 pixels fitting the bounding sphere from the
+    normalised eye ``e``, Omega_img = 4 asin(1 / |e|^2)."""
+    ee = (e * e).sum(axis=-1)
+    omega_img = 4.0 * xp.arcsin(xp.minimum(1.0 / ee, 1.0))
+    return resolution**2 / omega_img, omega_img
+
+
+def sample_directions(m: int) -> Float[np.ndarray, "m 3"]:
+    """M Fibonacci directions under a fixed generic rotation, so that the model's sample
+    views never coincide with a user's Fibonacci or icosphere views (which would make the
+    interpolation look better than it is)."""
+    a, b, c = 0.5772156649, 1.2020569031, 0.9159655942  # fixed irrational Euler angles
+    ca, sa, cb, sb, cc, sc = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(c), np.sin(c)
+    rz = np.array([[ca, -sa, 0], [sa, ca, 0], [0, 0, 1]])
+    ry = np.array([[cb, 0, sb], [0, 1, 0], [-sb, 0, cb]])
+    rx = np.array([[1, 0, 0], [0, cc, -sc], [0, sc, cc]])
+    return sphere_points(m) @ (rz @ ry @ rx).T
+
+
+def _point_count(mesh: Mesh, points: int | None) -> int:
+    """Surface sample points: ``points``, or by default max(F, `DEFAULT_POINTS`)."""
+    return max(mesh.num_faces, DEFAULT_POINTS) if points is None else int(points)
+
+
+def _check_names(names: tuple[str, ...]) -> None:
+    bad = [n for n in names if n not in SOFT_MEASURES]
+    if bad or not names:
+        raise ValueError(f"unknown measure(s) {bad}: use names from {SOFT_MEASURES}")
+
+
+def _kernel_sweep(model: SoftModel, eyes: Array, names: tuple[str, ...]) -> dict[str, Array]:
+    """`SoftModel.sweep` on the host (`_host.HostModel`: numpy and the numba kernels; the
+    measures from the sums by `finish` in numpy): no XLA program is compiled or run."""
+    host = _kernel_jax.host_model(model)
+    c, r = np.asarray(model.center, np.float64), float(model.radius)
+    e = (np.asarray(eyes, np.float64) - c) / r
+    px, omega_img = pixel_scale(e, model.resolution, xp=np)
+    sums = host.sums(e, px if "heuristic" in names else None).astype(np.float64).T
+    out = finish(sums[:3], names, px, xp=np)
+    if "heuristic" in names:
+        out["heuristic"] = finish_heuristic(sums, host.valid.sum(), omega_img, xp=np)
+    return {k: jnp.asarray(out[k], model.center.dtype) for k in names}
+
+
+@eqx.filter_jit
+def _sweep(
+    model: SoftModel, eyes: Array, batch_size: int, names: tuple[str, ...]
+) -> dict[str, Array]:
+    return jax.lax.map(lambda e: model.measures(e, names), eyes, batch_size=batch_size)
+
+
+def exact_visibility(
+    mesh: Mesh, eye: Float[np.ndarray, "3"], points: int | None = None, seed: int = 0
+) -> Float[np.ndarray, " faces"]:
+    """Visible fraction of the side of every face that looks at ``eye``, by ray casting
+    surface sample points (host). Use as `SoftModel.solid_angles(eye, visibility=...)`."""
+    pts, owner = sample_points(mesh, _point_count(mesh, points), seed)
+    e = (np.asarray(eye, np.float64) - mesh.center) / mesh.radius
+    frac, _ = MaskBuilder(mesh, pts, owner, closed=is_closed(mesh)).visible_fraction(e)
+    return frac

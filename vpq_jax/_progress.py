@@ -12,9 +12,9 @@ a pipe) at most about ten lines are printed; nothing at all when disabled.
 
 from __future__ import annotations
 
+import inspect
 import sys
 import time
-import inspect
 from collections.abc import Callable
 from typing import Any, TextIO
 

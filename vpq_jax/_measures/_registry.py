@@ -76,9 +76,7 @@ REGISTRY: dict[str, Measure] = {
             searchable=True,
             path=False,
         ),
-        Measure(
-            "heuristic", maximise=True, needs="pixels", soft=True, searchable=True, path=False
-        ),
+        Measure("heuristic", maximise=True, needs="pixels", soft=True, searchable=True, path=False),
         Measure("vmi", maximise=False, needs="reference", soft=False, searchable=True, path=False),
     )
 }

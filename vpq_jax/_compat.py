@@ -17,7 +17,7 @@ F = TypeVar("F", bound=Callable[..., Any])
 
 
 def renamed(**old_to_new: str) -> Callable[[F], F]:
-    """Decorator: accept each old keyword as its new name (``renamed(distance_factor="distance")``)."""
+    """Decorator: take each old keyword as its new one, ``renamed(distance_factor="distance")``."""
 
     def wrap(fn: F) -> F:
         @functools.wraps(fn)

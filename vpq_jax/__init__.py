@@ -28,7 +28,7 @@ _EXPORTS = {
     "Mesh": "_geometry._mesh",
     "load_mesh": "_geometry._mesh",
     "SoftModel": "_soft._model",
-    "MAXIMISE": "_exact._sweep",
+    "MAXIMISE": "_measures._registry",
     "exact_sweep": "_exact._sweep",
     "view_measures": "_exact._sweep",
     "DEFAULT_DISTANCE_FACTOR": "_geometry._viewpoints",
@@ -82,7 +82,6 @@ if TYPE_CHECKING:  # explicit re-exports for type checkers and IDEs
         VPQError as VPQError,
     )
     from ._exact._sweep import (
-        MAXIMISE as MAXIMISE,
         exact_sweep as exact_sweep,
         view_measures as view_measures,
     )
@@ -107,6 +106,7 @@ if TYPE_CHECKING:  # explicit re-exports for type checkers and IDEs
         mixture_kl as mixture_kl,
         vmi as vmi,
     )
+    from ._measures._registry import MAXIMISE as MAXIMISE
     from ._path._camera_path import (
         CameraPath as CameraPath,
         camera_path as camera_path,

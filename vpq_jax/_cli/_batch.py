@@ -15,14 +15,14 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .._batch._job import MEASURES
 from .._json import dumps
+from .._measures._registry import SEARCH_MEASURES
+from ._common import add_command, add_distance, add_resolution
 
 
-def add_commands(sub) -> None:
-    from ._main import add_resolution
-
-    p = sub.add_parser(
+def add(sub) -> None:
+    p = add_command(
+        sub,
         "batch",
         help="best views of many meshes into one results file (resumable; local or Dask)",
         description="Best view (and optionally an n-view selection and a picture) of every "
@@ -31,6 +31,7 @@ def add_commands(sub) -> None:
         "hash and options are skipped. A bad mesh becomes a row with status 'error'.",
         epilog="Exit code 0 when the batch completes, even with error rows (1 with --strict); "
         "2 for bad arguments or outputs that cannot be written.",
+        mesh=False,
     )
     p.add_argument(
         "inputs",
@@ -41,7 +42,7 @@ def add_commands(sub) -> None:
     p.add_argument(
         "--out", required=True, metavar="RESULTS", help="results file: .parquet or .jsonl"
     )
-    p.add_argument("--measure", choices=MEASURES, default="kl", help="default kl")
+    p.add_argument("--measure", choices=SEARCH_MEASURES, default="kl", help="default kl")
     p.add_argument("--select", type=int, default=None, metavar="N", help="also select N views")
     p.add_argument("--images", action="store_true", help="PNG of each best view")
     g = p.add_argument_group("backend (default: a local pool of one worker process)")
@@ -56,16 +57,16 @@ def add_commands(sub) -> None:
     add_resolution(s)
     s.add_argument("--samples", type=int, default=None, help="soft model sample views")
     s.add_argument("--candidates", type=int, default=2562, help="--select candidates (2562)")
-    s.add_argument("--distance-factor", type=float, default=3.0, help="eye distance / radius")
+    add_distance(s)
     s.add_argument("--x64", action="store_true", help="compute with jax_enable_x64")
     p.add_argument("--retry-errors", action="store_true", help="recompute error rows")
     p.add_argument("--strict", action="store_true", help="exit code 1 if any error row")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON line")
     p.add_argument("--quiet", action="store_true", help="no progress output")
-    p.set_defaults(func=cmd_batch, uses_jax=False)
+    p.set_defaults(func=run, uses_jax=False)
 
 
-def cmd_batch(args: argparse.Namespace) -> int:
+def run(args: argparse.Namespace) -> int:
     from .._batch._inputs import expand_inputs
     from .._batch._job import BatchError
     from .._batch._run import BatchOptions, batch, check_outputs, load_dask
@@ -81,7 +82,7 @@ def cmd_batch(args: argparse.Namespace) -> int:
         "resolution": args.resolution,
         "samples": args.samples,
         "candidates": args.candidates,
-        "distance_factor": args.distance_factor,
+        "distance_factor": args.distance,  # keyword renamed in issue 16
         "x64": args.x64,
     }
     BatchOptions(**settings)

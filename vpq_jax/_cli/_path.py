@@ -1,5 +1,7 @@
-"""``vpq path`` (an exploration path through the selected views) and ``vpq smooth`` (smooth
-a given path): path.json, path.png, quality.png and an animation."""
+"""``vpq path``: an exploration path through the selected views (or given keyframes),
+optimised for view quality, coverage, smoothness, even speed and no quick returns; and
+the job it shares with ``vpq smooth`` (`_smooth`): path.json, path.png, quality.png and
+an animation."""
 
 from __future__ import annotations
 
@@ -7,24 +9,38 @@ import argparse
 import json
 import os
 import shutil
-import sys
 import time
 from typing import Any
 
 import numpy as np
 
+from .._measures._registry import PATH_MEASURES
+from . import _common
+from ._common import (
+    Stages,
+    add_command,
+    add_distance,
+    add_outputs,
+    check_out,
+    finish,
+    soft_model,
+    staged,
+    with_error,
+    write_json,
+)
+
 VIDEO = ("auto", "gif", "mp4", "none")
 
 
-def add_commands(sub, mesh_help: str) -> None:
-    p = sub.add_parser(
+def add(sub) -> None:
+    p = add_command(
+        sub,
         "path",
         help="camera path through the selected views, optimised by gradient",
         description="Exploration path: a great-circle tour through the views of `vpq "
         "select` (or --keyframes), optimised for view quality, coverage, smoothness, even "
         "speed and no quick returns.",
     )
-    p.add_argument("mesh", metavar="MESH", help=mesh_help)
     p.add_argument("--frames", type=int, default=120, help="number of frames (default 120)")
     p.add_argument("--views", type=int, default=6, help="views to select and visit (6)")
     p.add_argument(
@@ -34,32 +50,20 @@ def add_commands(sub, mesh_help: str) -> None:
         help="eyes to pass through in order, instead of --views (JSON list or x y z rows)",
     )
     p.add_argument("--open", action="store_true", help="an open path (default: a loop)")
-    _options(p, "vpq-path")
-    p.set_defaults(func=cmd_path)
-
-    p = sub.add_parser(
-        "smooth",
-        help="smooth a given camera path while keeping its view quality",
-        description="Smooth PATH (a path.json, a JSON list of eyes, or x y z rows) with the "
-        "camera-path objective plus closeness to the input.",
-    )
-    p.add_argument("mesh", metavar="MESH", help=mesh_help)
-    p.add_argument("path", metavar="PATH", help="path.json, JSON list of eyes, or x y z rows")
-    p.add_argument("--closed", action="store_true", help="the path is a loop")
-    _options(p, "vpq-smooth")
-    p.set_defaults(func=cmd_smooth)
+    add_path_options(p, "vpq-path")
+    p.set_defaults(func=run)
 
 
-def _options(p, out: str) -> None:
-    from ._main import add_resolution
+def run(args: argparse.Namespace) -> int:
+    check(args)
+    keyframes = None if args.keyframes is None else read_eyes(args.keyframes)
+    return path_job(args, keyframes=keyframes, eyes=None)
 
-    p.add_argument("--measure", choices=("kl", "entropy"), default="kl", help="default kl")
-    p.add_argument(
-        "--distance-factor",
-        type=float,
-        default=None,
-        help="eye distance / radius (default 3, or the keyframes' / input's)",
-    )
+
+def add_path_options(p, out: str) -> None:
+    """The options ``vpq path`` and ``vpq smooth`` share."""
+    p.add_argument("--measure", choices=PATH_MEASURES, default="kl", help="default kl")
+    add_distance(p, None, "eye distance / radius (default 3, or the keyframes' / input's)")
     p.add_argument("--max-steps", type=int, default=300, help="solver steps (default 300)")
     p.add_argument(
         "--video",
@@ -69,10 +73,7 @@ def _options(p, out: str) -> None:
     )
     p.add_argument("--video-size", type=int, default=256, help="animation frame side (256)")
     p.add_argument("--fps", type=float, default=20.0, help="animation frames per second")
-    add_resolution(p)
-    p.add_argument("--out", default=out, metavar="DIR", help=f"output directory (default {out})")
-    p.add_argument("--json", action="store_true", help="print the JSON record to stdout")
-    p.add_argument("--quiet", action="store_true", help="no progress output")
+    add_outputs(p, out)
 
 
 def read_eyes(path: str) -> np.ndarray:
@@ -131,11 +132,11 @@ def _video(choice: str) -> str | None:
     return choice
 
 
-def _check(args) -> None:
+def check(args: argparse.Namespace) -> None:
+    """Validate the arguments of ``vpq path`` or ``vpq smooth`` before anything slow."""
     from .._errors import check_resolution
-    from ._main import _check_out
 
-    _check_out(args.out)
+    check_out(args.out)
     check_resolution("--resolution", args.resolution, 8)
     for name, v, low in (("--max-steps", args.max_steps, 1), ("--video-size", args.video_size, 8)):
         if v < low:
@@ -151,54 +152,58 @@ def _check(args) -> None:
 
         if args.views > MAX_N:
             raise ValueError(f"--views must be at most {MAX_N} (as vpq select), got {args.views}")
-    if args.distance_factor is not None:
+    if args.distance is not None:
         from .._search._best_view import distance_bounds
 
-        distance_bounds(args.distance_factor)
+        distance_bounds(args.distance)
 
 
-def cmd_path(args: argparse.Namespace) -> int:
-    _check(args)
-    keyframes = None if args.keyframes is None else read_eyes(args.keyframes)
-    return _job(args, keyframes=keyframes, eyes=None)
-
-
-def cmd_smooth(args: argparse.Namespace) -> int:
-    _check(args)
-    return _job(args, keyframes=None, eyes=read_eyes(args.path))
-
-
-def _job(args, *, keyframes, eyes) -> int:
-    import vpq_jax
-
-    from .._json import dumps
-    from .._search._best_view import build_model, check_model
-    from ._main import _json_lines, _staged, load
-    from ._views import _Stages
-
+def path_job(args: argparse.Namespace, *, keyframes, eyes) -> int:
+    """A camera path (``eyes`` None: through ``keyframes``, or the views selected) or the
+    smoothing of ``eyes``; its pictures, record and report."""
     video = _video(args.video)
-    mesh = load(args.mesh)
+    mesh = _common.load(args.mesh)
     t0 = time.perf_counter()
     smooth = eyes is not None
-    given = eyes if smooth else keyframes
-    if args.distance_factor is not None:
-        dist = float(args.distance_factor)
-    elif given is not None:  # the middle of the shell the path will be optimised in
+    dist = _distance(mesh, args.distance, eyes if smooth else keyframes)
+    model = soft_model(mesh, max(dist, 1.0 + 1e-3), args.quiet)
+    res = _optimise(mesh, model, args, keyframes=keyframes, eyes=eyes)
+    names = ["path.json", "path.png", "quality.png"]
+    with staged(args.out) as tmp:
+        _pictures(mesh, model, res, tmp, video, args)
+        record: dict[str, Any] = {"mesh": mesh.name, "faces": mesh.num_faces, **res.summary()}
+        write_json(tmp, "path.json", record)
+    if video is not None:
+        names.append(f"path.{video}")
+    if not args.json:
+        _report(res, smooth)
+    finish(args, record, names, t0)
+    return 0
+
+
+def _distance(mesh, distance: float | None, given: np.ndarray | None) -> float:
+    """The soft model's distance: ``--distance``, else the middle of the shell the given
+    eyes will be optimised in, else 3."""
+    if distance is not None:
+        return float(distance)
+    if given is not None:
         d = np.linalg.norm(given - mesh.center, axis=1) / mesh.radius
-        dist = 0.5 * float(d.min() + d.max())
-    else:
-        dist = 3.0
-    check_model(mesh)  # what the build would refuse, before saying that it builds
-    if not args.quiet:
-        print(f"{mesh.name}: building the soft model ({mesh.num_faces} faces)", file=sys.stderr)
-    model = build_model(mesh, max(dist, 1.0 + 1e-3))
+        return 0.5 * float(d.min() + d.max())
+    return 3.0
+
+
+def _optimise(mesh, model, args: argparse.Namespace, *, keyframes, eyes):
+    """`vpq_jax.smooth_path` of ``eyes``, or `vpq_jax.camera_path`, with a bar of stages."""
+    import vpq_jax
+
+    smooth = eyes is not None
     stages = ([] if smooth or keyframes is not None else ["select"]) + ["normalise", "optimise"]
-    bar = _Stages(
+    bar = Stages(
         f"{mesh.name}: {'smooth' if smooth else 'path'}", stages + ["exact"], not args.quiet
     )
     common = dict(
         measure=args.measure,
-        distance=args.distance_factor,
+        distance=args.distance,
         max_steps=args.max_steps,
         model=model,
         exact_initial=True,
@@ -207,35 +212,17 @@ def _job(args, *, keyframes, eyes) -> int:
     )
     try:
         if smooth:
-            res = vpq_jax.smooth_path(mesh, eyes, closed=args.closed, **common)
-        else:
-            res = vpq_jax.camera_path(
-                mesh,
-                views=None if keyframes is not None else args.views,
-                keyframes=keyframes,
-                frames=args.frames,
-                closed=not args.open,
-                **common,
-            )
+            return vpq_jax.smooth_path(mesh, eyes, closed=args.closed, **common)
+        return vpq_jax.camera_path(
+            mesh,
+            views=None if keyframes is not None else args.views,
+            keyframes=keyframes,
+            frames=args.frames,
+            closed=not args.open,
+            **common,
+        )
     finally:
         bar.close()
-    names = ["path.json", "path.png", "quality.png"]
-    with _staged(args.out) as tmp:
-        _pictures(mesh, model, res, tmp, video, args)
-        record: dict[str, Any] = {"mesh": mesh.name, "faces": mesh.num_faces, **res.summary()}
-        with open(os.path.join(tmp, "path.json"), "w") as fh:
-            fh.write(_json_lines(record))
-    if video is not None:
-        names.append(f"path.{video}")
-    if args.json:  # stdout is the JSON document alone
-        print(dumps(record))
-    else:
-        _report(res, smooth)
-        for f in names:
-            print(f"wrote {os.path.join(args.out, f)}")
-    if not args.quiet:
-        print(f"done in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
-    return 0
 
 
 def _pictures(mesh, model, res, tmp: str, video: str | None, args) -> None:
@@ -265,7 +252,6 @@ def _pictures(mesh, model, res, tmp: str, video: str | None, args) -> None:
 
 def _report(res, smooth: bool) -> None:
     from .._path._terms import mean_squared_second_difference as msd
-    from ._main import with_error
 
     m = res.measure
 

@@ -133,7 +133,7 @@ def test_measure_an_empty_view_has_zero_errors(tmp_path: Path, capsys, resolutio
 def test_resolution_words_agree() -> None:
     """The CLI and `_errors` accept the word of `_exact` (they do not import it)."""
     from vpq_jax import _errors
-    from vpq_jax._cli._main import resolution_arg
+    from vpq_jax._cli._common import resolution_arg
     from vpq_jax._exact import _view as _exact
 
     assert _errors.AUTO == _exact.AUTO == resolution_arg(" AUTO ") == "auto"
@@ -156,7 +156,7 @@ def test_resolution_words_agree() -> None:
     ],
 )
 def test_value_with_error_text(value, error, text) -> None:
-    from vpq_jax._cli._main import with_error
+    from vpq_jax._cli._common import with_error
 
     assert with_error(value, error) == text
 
@@ -259,7 +259,7 @@ def test_demo_runs_best_view_and_selection(tmp_path: Path, capsys) -> None:
     """The README's first command: best view and 6-view selection of the mug. The JSON
     records are checked against exact views recomputed here."""
     import vpq_jax as vq
-    from vpq_jax._cli._main import load
+    from vpq_jax._cli._common import load
 
     out = tmp_path / "demo"
     assert main(["demo", "--resolution", "64", "--out", str(out), "--quiet"]) == 0

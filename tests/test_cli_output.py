@@ -20,8 +20,10 @@ from pathlib import Path
 import pytest
 import trimesh
 
+import vpq_jax._cli._common
 import vpq_jax._cli._main
-from vpq_jax._cli._main import _check_out, main
+from vpq_jax._cli._common import check_out as _check_out
+from vpq_jax._cli._main import main
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -52,7 +54,7 @@ def _no_work(monkeypatch) -> None:
     def load(spec):
         raise RuntimeError(f"work started (loading {spec}) before the output was checked")
 
-    monkeypatch.setattr(vpq_jax._cli._main, "load", load)
+    monkeypatch.setattr(vpq_jax._cli._common, "load", load)
 
 
 def _one_error_line(err: str, pattern: str) -> str:
@@ -211,7 +213,7 @@ def test_sigterm_in_process_and_handler_restored(inputs, tmp_path: Path, monkeyp
         time.sleep(30)  # the handler interrupts this
         raise AssertionError("SIGTERM did not interrupt the command")
 
-    monkeypatch.setattr(vpq_jax._cli._main, "load", load)
+    monkeypatch.setattr(vpq_jax._cli._common, "load", load)
     before = signal.getsignal(signal.SIGTERM)
     out = tmp_path / "out"
     argv = ["sphere", inputs["mesh"], "--views", "12", "--out", str(out), "--quiet"]
@@ -252,7 +254,7 @@ def test_ignored_signal_stays_ignored(inputs, tmp_path: Path, monkeypatch, capsy
         time.sleep(0.3)
         raise ValueError("SIGTERM stayed ignored")
 
-    monkeypatch.setattr(vpq_jax._cli._main, "load", load)
+    monkeypatch.setattr(vpq_jax._cli._common, "load", load)
     previous = signal.signal(signal.SIGTERM, signal.SIG_IGN)
     try:
         out = tmp_path / "out"

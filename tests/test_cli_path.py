@@ -11,7 +11,8 @@ import pytest
 from PIL import Image
 
 import vpq_jax as vq
-from vpq_jax._cli._main import load, main
+from vpq_jax._cli._common import load
+from vpq_jax._cli._main import main
 from vpq_jax._path._terms import mean_squared_second_difference as msd
 
 FAST = ["--max-steps", "30", "--resolution", "64", "--video-size", "48", "--quiet"]
@@ -151,12 +152,12 @@ def test_keyframes_must_be_distinct(count: int, tmp_path: Path, capsys) -> None:
 
 def test_views_bounded_before_any_work(tmp_path: Path, monkeypatch, capsys) -> None:
     """`vpq path --views 10000` selected views for ever (issue 14 item 11): refused first."""
-    import vpq_jax._cli._main
+    import vpq_jax._cli._common
 
     def no_work(spec):
         raise RuntimeError("work started before --views was checked")
 
-    monkeypatch.setattr(vpq_jax._cli._main, "load", no_work)
+    monkeypatch.setattr(vpq_jax._cli._common, "load", no_work)
     out = tmp_path / "out"
     assert main(["path", "demo:mug", "--views", "10000", "--out", str(out), "--quiet"]) == 2
     _one_line_error(capsys, r"--views must be at most 64 \(as vpq select\), got 10000")

@@ -26,7 +26,7 @@ import numpy as np
 import pytest
 import trimesh
 
-import vpq_jax._cli._main
+import vpq_jax._cli._common
 from vpq_jax import _memory
 from vpq_jax._cli._main import main
 from vpq_jax._memory import Available
@@ -299,7 +299,7 @@ def test_unwritable_output_before_any_work(meshes, work, capsys, monkeypatch, ar
     def load(spec):  # the check comes before any work, of which loading is the first
         raise AssertionError(f"{spec} was loaded before the output was checked")
 
-    monkeypatch.setattr(vpq_jax._cli._main, "load", load)
+    monkeypatch.setattr(vpq_jax._cli._common, "load", load)
     blocker = work / "file.txt"
     blocker.write_text("a file where a folder must go\n")
     path = work / "eyes.json"
@@ -411,7 +411,7 @@ def test_memory_error_is_one_line(meshes, work, capsys, monkeypatch) -> None:
     def load(spec):
         raise MemoryError
 
-    monkeypatch.setattr(vpq_jax._cli._main, "load", load)
+    monkeypatch.setattr(vpq_jax._cli._common, "load", load)
     _error(["measure", meshes["box"], "--eye", "3,2,1"], r"out of memory", capsys, work)
 
 

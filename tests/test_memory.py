@@ -16,7 +16,7 @@ import pytest
 import trimesh
 
 import vpq_jax as vq
-import vpq_jax._cli._main
+import vpq_jax._cli._common
 from vpq_jax import _memory
 from vpq_jax._cli._main import main
 from vpq_jax._memory import Available, MemoryLimitError
@@ -200,7 +200,7 @@ def test_cli_memory_error_is_one_line(tmp_path: Path, monkeypatch, capsys) -> No
     def load(spec):
         raise MemoryError
 
-    monkeypatch.setattr(vpq_jax._cli._main, "load", load)
+    monkeypatch.setattr(vpq_jax._cli._common, "load", load)
     argv = ["measure", "x.obj", "--eye", "3,2,1"]
     assert main(argv) == 2
     lines = capsys.readouterr().err.strip().splitlines()
@@ -232,7 +232,7 @@ def test_cli_select_n_bound(tmp_path: Path, monkeypatch, capsys) -> None:
     def load(spec):
         raise RuntimeError("work started before n was checked")
 
-    monkeypatch.setattr(vpq_jax._cli._main, "load", load)
+    monkeypatch.setattr(vpq_jax._cli._common, "load", load)
     out = tmp_path / "o"
     assert main(["select", "box.obj", "--n", "10000", "--out", str(out), "--quiet"]) == 2
     lines = capsys.readouterr().err.strip().splitlines()

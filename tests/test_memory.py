@@ -19,6 +19,7 @@ import vpq_jax as vq
 import vpq_jax._cli._main
 from vpq_jax import _memory
 from vpq_jax._cli._main import main
+from vpq_jax._exact._view import exact_view_bytes
 from vpq_jax._memory import Available, MemoryLimitError
 from vpq_jax._search._select import MAX_N, check_selection
 
@@ -60,7 +61,7 @@ def test_exact_view_estimate(subdivisions: int, eye: tuple, resolution: int, tig
     # a new Mesh has a new renderer: this is a first view, which builds its tables
     mesh = vq.load_mesh(trimesh.creation.icosphere(subdivisions))
     peak = _traced_peak(lambda: vq.exact_view(mesh, np.array(eye), resolution=resolution))
-    estimate = _memory.exact_view_bytes(resolution, mesh.num_faces)
+    estimate = exact_view_bytes(resolution, mesh.num_faces)
     if tight:
         _assert_estimate(estimate, peak)
     else:
@@ -163,7 +164,7 @@ def _run_limited(argv: list[str], limit: int) -> subprocess.CompletedProcess:
         # estimated, 1.2 GB measured) fits under 6 GiB now, so the case runs under 2.5 GiB
         (
             ["measure", "{mesh}", "--eye", "3,2,1", "--resolution", "16384"],
-            _memory.exact_view_bytes(16384, 12),
+            exact_view_bytes(16384, 12),
             5 * 2**29,
         ),
         (

@@ -11,7 +11,10 @@ cannot be read (another OS) are left out; with none at all nothing is refused.
 The estimates count the arrays each computation holds at its peak (per pixel, per view,
 per face), plus `MARGIN` for what they do not list (small per-face arrays, the allocator's
 overhead). They are checked against the peaks that tracemalloc measures
-(tests/test_memory.py), so they need updating together with the code they describe.
+(tests/test_memory.py), so they need updating together with the code they describe. The
+exact pass's estimate, which depends on its tile size and thread count, lives with that
+pass (`vpq_jax._exact._view.exact_view_bytes`): this module imports nothing of the
+package but its errors.
 """
 
 from __future__ import annotations
@@ -76,32 +79,7 @@ SPHERE_POINT_BYTES = 72
 
 def sphere_points_bytes(n: int) -> int:
     """Peak bytes of ``sphere_points(n)``."""
-    return _with_margin(SPHERE_POINT_BYTES * int(n))
-
-
-# The exact pass (`_exact.ExactRenderer`, `_raycast`): the int32 item buffer (4 B per pixel)
-# and, for the pixels that hit, their solid angles gathered for the per-face sums (4 B more
-# per pixel at most: the image full of mesh); per casting thread, one tile of at most
-# `_raycast.TILE_RAYS` rays (float32 origins and directions, Embree's hit record, the
-# pixels' solid angles and the grazing screen: 44 B per ray); per face, on the mesh's first
-# view, the float64 tables of the grazing re-decision (vertices, edges, altitudes and the
-# faces around each vertex: 360 B per face); 6 MiB for the Embree scene and small arrays.
-EXACT_PIXEL_BYTES = 8
-EXACT_TILE_RAY_BYTES = 44
-EXACT_FACE_BYTES = 360
-EXACT_FIXED_BYTES = 6 * 2**20
-
-
-def exact_view_bytes(resolution: int, faces: int = 0, threads: int | None = None) -> int:
-    """Peak bytes of the first exact view of a mesh of ``faces`` faces at ``resolution`` x
-    ``resolution`` pixels, cast on ``threads`` threads (`_raycast.default_threads`)."""
-    from ._exact._raycast import TILE_RAYS, default_threads
-
-    pixels = int(resolution) ** 2
-    threads = default_threads() if threads is None else max(1, int(threads))
-    tiles = threads * min(pixels, TILE_RAYS) * EXACT_TILE_RAY_BYTES
-    per_face = EXACT_FACE_BYTES * int(faces)
-    return _with_margin(EXACT_PIXEL_BYTES * pixels + tiles + per_face + EXACT_FIXED_BYTES)
+    return with_margin(SPHERE_POINT_BYTES * int(n))
 
 
 # `SoftModel.build`, per face and sample view: the visibility levels (uint8) and facing
@@ -123,22 +101,16 @@ def soft_build_bytes(faces: int, samples: int, points: int, threads: int = 2) ->
     chunk = int(samples) * min(int(faces), SIDE_MASK_CHUNK)
     filling = mf * (MASK_BYTES + 2) + 10 * chunk
     casting = mf * MASK_BYTES // 2 + max(int(threads), 1) * RAY_BYTES * int(points)
-    return _with_margin(56 * int(points) + 24 * int(samples) + max(filling, casting))
+    return with_margin(56 * int(points) + 24 * int(samples) + max(filling, casting))
 
 
-def _with_margin(n: int) -> int:
+def with_margin(n: int) -> int:
+    """``n`` bytes counted, plus `MARGIN` for what an estimate does not list."""
     return int(MARGIN * n)
 
 
 def require_sphere_points(n: int) -> None:
     require(sphere_points_bytes(n), f"a sphere of {n} points")
-
-
-def require_exact_view(resolution: int, faces: int = 0) -> None:
-    require(
-        exact_view_bytes(resolution, faces),
-        f"an exact view of {resolution}x{resolution} pixels",
-    )
 
 
 def require_soft_build(faces: int, samples: int, points: int, threads: int = 2) -> None:

@@ -8,7 +8,7 @@ off). A worker process that dies is Dask's to handle: its task is rescheduled un
 scheduler's ``distributed.scheduler.allowed-failures`` is exceeded, then fails with
 ``KilledWorker``, which becomes the mesh's error row.
 
-Workers are pinned (CPU affinity and thread counts, `_batch_pool.setup_worker`) only on a
+Workers are pinned (CPU affinity and thread counts, `_pool.setup_worker`) only on a
 cluster that `dask_client` starts with ``local=N``: its workers are numbered 0..N-1 on this
 machine, and a worker plugin pins each (including any the nanny restarts) before it
 imports jax. On another cluster the operator decides.

@@ -22,15 +22,12 @@ import warnings
 from typing import Any
 
 from .._errors import VPQError, check_int, check_resolution
+from .._measures import _registry
 from ._store import ResultsError, empty_row
 
-# `_best_view.MEASURES`, repeated here so that checking options does not import jax
-# (tests/test_batch.py checks that the two agree)
-MEASURES = ("kl", "entropy", "entropy_background", "heuristic", "vmi")
-_EXACT_FLOATS = ("kl", "entropy", "entropy_background", "heuristic", "vmi")
-# the exact measures with an error estimate (`_sweep.ERROR_MEASURES`, repeated for the same
-# reason), each stored as "exact_<measure>_error"
-_EXACT_ERRORS = ("kl", "entropy", "entropy_background")
+# The measures a batch can search (`best_view`'s), from the registry, which imports no jax:
+# checking options stays free of it (tests/test_batch.py checks they are best_view's).
+MEASURES = _registry.SEARCH_MEASURES
 
 
 class BatchError(VPQError):
@@ -75,7 +72,8 @@ class BatchOptions:
             PNG's).
         samples: sample views of the soft model (None: `_best_view.build_model`'s).
         candidates: candidate views of `select_views`.
-        distance_factor: eye distance in bounding radii.
+        distance_factor: eye distance in bounding radii (`batch`'s ``distance``; the
+            field keeps its old name, which is part of the stored resume key).
         x64: compute with ``jax_enable_x64`` on (the model stays float32 either way);
             every row is computed in this mode whatever the worker process's default.
     """
@@ -274,31 +272,41 @@ def _compute(
             exact_value=float(res.exact_value),
             exact_error=float(res.exact_error),
             converged=int(sum(s == "successful" for s in res.statuses)),
-            **{f"exact_{k}": float(res.exact[k]) for k in _EXACT_FLOATS if k in res.exact},
-            **{f"exact_{k}_error": float(res.exact[f"{k}_error"]) for k in _EXACT_ERRORS},
+            # every exact value the search gives, and the error estimates of those that
+            # carry one, each as "exact_<measure>" and "exact_<measure>_error"
+            **{f"exact_{k}": float(res.exact[k]) for k in _registry.MEASURES if k in res.exact},
+            **{
+                f"exact_{k}_error": float(res.exact[f"{k}_error"]) for k in _registry.ERROR_MEASURES
+            },
             exact_visible_faces=int(res.exact["visible_faces"]),
         )
         if options.select is not None:
             _select(mesh, model, options, row, seconds)
     if options.images and image_dir is not None:  # run_one checks that there is one
-        from .._exact._render import save_image, shade
+        _picture(mesh, res.view, image_dir, path, options, row, seconds)
 
-        t0 = time.perf_counter()
-        target = image_path(image_dir, path, row["sha256"], options.key())
-        folder, name = os.path.split(target)
-        tmp = os.path.join(folder, f".{name}.{os.getpid()}.tmp.png")  # format from .png
-        rgb = shade(mesh, res.view)
-        try:
-            os.makedirs(folder, exist_ok=True)
-            save_image(tmp, rgb)
-            os.replace(tmp, target)
-        except OSError as exc:
-            raise PictureError(f"cannot write the picture {target}: {exc}") from exc
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-        row["image"] = target
-        seconds["image"] = time.perf_counter() - t0
+
+def _picture(mesh, view, image_dir: str, path: str, options: BatchOptions, row, seconds) -> None:
+    """Write the PNG of the best view ``view`` of ``path`` into ``image_dir`` (under a
+    temporary name first), and its path into ``row``; `PictureError` if it cannot be."""
+    from .._exact._render import save_image, shade
+
+    t0 = time.perf_counter()
+    target = image_path(image_dir, path, row["sha256"], options.key())
+    folder, name = os.path.split(target)
+    tmp = os.path.join(folder, f".{name}.{os.getpid()}.tmp.png")  # format from .png
+    rgb = shade(mesh, view)
+    try:
+        os.makedirs(folder, exist_ok=True)
+        save_image(tmp, rgb)
+        os.replace(tmp, target)
+    except OSError as exc:
+        raise PictureError(f"cannot write the picture {target}: {exc}") from exc
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    row["image"] = target
+    seconds["image"] = time.perf_counter() - t0
 
 
 def _select(mesh, model, options: BatchOptions, row: dict, seconds: dict) -> None:

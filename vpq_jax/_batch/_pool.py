@@ -1,5 +1,5 @@
 """Where the meshes of a batch are computed: in this process or in a local pool of worker
-processes (Dask: `_batch_dask`). Each backend's ``run(paths, options, image_dir)`` yields one
+processes (Dask: `_dask`). Each backend's ``run(paths, options, image_dir)`` yields one
 row per path as it finishes (in completion order); the caller (the driver) writes them.
 
 Local pool. ``workers`` spawned processes (the ``spawn`` start method: JAX and XLA are not
@@ -23,7 +23,7 @@ whole pool (every worker's warm compiled programs) has to be rebuilt. Here the d
 worker's own mesh becomes an error row naming its exit code, only that worker is
 replaced, and the others go on.
 
-The Dask backend is in `_batch_dask` (it imports distributed, which this module does not).
+The Dask backend is in `_dask` (it imports distributed, which this module does not).
 """
 
 from __future__ import annotations

@@ -1,10 +1,10 @@
 """Best views for collections of meshes: `batch`, resumable, on a local process pool or a
 Dask cluster.
 
-The driver (the calling process) expands the INPUTs (`_batch_inputs`), opens the results
-store (`_batch_store`), hashes each mesh file and skips the ones whose row already exists
+The driver (the calling process) expands the INPUTs (`_inputs`), opens the results
+store (`_store`), hashes each mesh file and skips the ones whose row already exists
 with the same content hash and options, then hands the rest to a backend
-(`_batch_pool`) and writes each row as it comes back (`_batch_job.run_one` computes it).
+(`_pool`) and writes each row as it comes back (`_job.run_one` computes it).
 """
 
 from __future__ import annotations
@@ -14,9 +14,11 @@ import os
 import sys
 import time
 import uuid
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
+from .._compat import renamed
+from .._progress import Progress, Report, reporter
 from ._inputs import Inputs, expand_inputs
 from ._job import (
     BatchError,
@@ -75,7 +77,7 @@ class BatchResult:
         """Error rows among the INPUTs' meshes after the call (new and kept)."""
         return self.error + self.skipped_error
 
-    def summary(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary (no rows)."""
         return {
             "out": self.out,
@@ -90,6 +92,10 @@ class BatchResult:
             "backend": self.backend,
             "run_id": self.run_id,
         }
+
+    def summary(self) -> dict[str, Any]:
+        """`to_dict` (its name until 0.2)."""
+        return self.to_dict()
 
     def table(self) -> str:
         """The summary as a small aligned table."""
@@ -139,17 +145,17 @@ def plan(inputs: Inputs, store: ResultStore, options: BatchOptions, retry_errors
 
 
 def load_dask():
-    """The `_batch_dask` module; `BatchError` naming the extra if dask.distributed is not
+    """The `_dask` module; `BatchError` naming the extra if dask.distributed is not
     installed."""
     try:
-        from . import _dask as _batch_dask
+        from . import _dask
     except ImportError as exc:
         if (exc.name or "").split(".")[0] not in ("dask", "distributed"):
             raise
         raise BatchError(
             f"the Dask backend needs dask.distributed ({exc}): pip install vpq_jax[dask]"
         ) from exc
-    return _batch_dask
+    return _dask
 
 
 def image_dir_for(out: str | os.PathLike[str]) -> str:
@@ -167,6 +173,7 @@ def check_outputs(out: str | os.PathLike[str], images: bool) -> None:
         check_folder(image_dir_for(out), "the pictures")
 
 
+@renamed(distance_factor="distance")
 def batch(
     inputs: str | os.PathLike[str] | Sequence[str | os.PathLike[str]],
     out: str | os.PathLike[str],
@@ -180,12 +187,12 @@ def batch(
     resolution: int | str = "auto",
     samples: int | None = None,
     candidates: int = 2562,
-    distance_factor: float = 3.0,
+    distance: float = 3.0,
     x64: bool = False,
     workers: int | LocalPool = 1,
     client: Any = None,
     retry_errors: bool = False,
-    progress: bool = True,
+    progress: bool | Callable | None = True,
     rewrite_seconds: float = 10.0,
 ) -> BatchResult:
     """Best view of every mesh of ``inputs``, one row each in the results file ``out``
@@ -198,15 +205,18 @@ def batch(
             with the same path, content hash (SHA-256) and options are kept (resume);
             other rows of these meshes are replaced.
         measure, select, images, starts, coarse, max_steps, resolution, samples,
-            candidates, distance_factor, x64: the result-affecting options
-            (`BatchOptions`). PNGs go to ``<out without extension>_images/``.
+            candidates, distance, x64: the result-affecting options (`BatchOptions`;
+            ``distance``, in bounding radii, is its ``distance_factor``, the name it had
+            here too until 0.2). PNGs go to ``<out without extension>_images/``.
         workers: worker processes of the local pool (default 1: one process, so that a
             mesh that crashes it becomes an error row); 0 computes in this process; or a
             `vpq_jax.LocalPool`, whose workers (and their compiled programs) are reused
             and left running.
         client: a ``distributed.Client``: run on its cluster instead (``workers`` unused).
         retry_errors: compute error rows again instead of keeping them.
-        progress: a line on what will be computed and a progress bar, on stderr.
+        progress: True (default): a line on what will be computed and a progress bar, on
+            stderr; None or False: nothing; a callable: ``progress("batch", done, total)``
+            as the rows come in (`vpq_jax._progress.reporter`).
         rewrite_seconds: least time between rewrites of a Parquet file (its journal
             holds every row meanwhile).
 
@@ -219,10 +229,7 @@ def batch(
             any mesh is computed. ResultsError: a picture that cannot be written after
             all (the rows written until then are kept).
     """
-    from ._pool import InlineBackend, LocalPool
-
     t_start = time.perf_counter()
-    own = None
     options = BatchOptions(
         measure=measure,
         select=select,
@@ -233,28 +240,38 @@ def batch(
         resolution=resolution,
         samples=samples,
         candidates=candidates,
-        distance_factor=distance_factor,
+        distance_factor=distance,
         x64=x64,
     )
-    if client is not None:
-        backend: Any = load_dask().DaskBackend(client)
-    elif isinstance(workers, LocalPool):
-        backend = workers  # the caller's: left running
-    elif isinstance(workers, bool) or not isinstance(workers, int) or workers < 0:
-        raise BatchError(
-            f"workers must be an integer >= 0 (0: in this process) or a LocalPool, got {workers!r}"
-        )
-    elif workers == 0:
-        backend = InlineBackend()
-    else:
-        backend = own = LocalPool(workers)
+    show = progress is True  # what `vpq batch` prints: a line on the plan, then a bar
+    report = reporter(None if show else progress)
+    backend, own = _backend(workers, client)
     try:
         return _batch(
-            t_start, inputs, out, options, backend, retry_errors, progress, rewrite_seconds
+            t_start, inputs, out, options, backend, retry_errors, (show, report), rewrite_seconds
         )
     finally:
         if own is not None:
             own.close()
+
+
+def _backend(workers: int | LocalPool, client: Any) -> tuple[Any, LocalPool | None]:
+    """Where `batch` computes (``workers``, ``client``: as there), and the pool it started
+    and must close (None if it started none)."""
+    from ._pool import InlineBackend, LocalPool
+
+    if client is not None:
+        return load_dask().DaskBackend(client), None
+    if isinstance(workers, LocalPool):
+        return workers, None  # the caller's: left running
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 0:
+        raise BatchError(
+            f"workers must be an integer >= 0 (0: in this process) or a LocalPool, got {workers!r}"
+        )
+    if workers == 0:
+        return InlineBackend(), None
+    pool = LocalPool(workers)
+    return pool, pool
 
 
 def _batch(t_start, inputs, out, options, backend, retry_errors, progress, rewrite_seconds):
@@ -264,7 +281,7 @@ def _batch(t_start, inputs, out, options, backend, retry_errors, progress, rewri
     with ResultStore(out, rewrite_seconds=rewrite_seconds) as store:
         todo, keep = plan(found, store, options, retry_errors)  # their old rows stay until
         # replaced (`ResultStore.append`): an interrupted rerun loses none of them
-        if progress:
+        if progress[0]:
             print(
                 f"vpq batch: {found.describe()}; {len(keep)} kept in {store.path}, "
                 f"{len(todo)} to compute ({backend.description})",
@@ -293,14 +310,18 @@ def _batch(t_start, inputs, out, options, backend, retry_errors, progress, rewri
     )
 
 
-def _run(backend, todo, options, image_dir, store, run_id: str, progress: bool) -> list[dict]:
-    from .._progress import Progress
-
-    bar = Progress(len(todo), "batch", enabled=progress and bool(todo))
+def _run(
+    backend, todo, options, image_dir, store, run_id: str, progress: tuple[bool, Report]
+) -> list[dict]:
+    """Compute ``todo`` on ``backend`` and store each row as it comes (``progress``: show
+    the bar, and the caller's `reporter`)."""
+    show, report = progress
+    bar = Progress(len(todo), "batch", enabled=show and bool(todo))
     rows: list[dict] = []
     failed = 0
     t0 = time.monotonic()
     bar(0, len(todo))
+    report("batch", 0, len(todo))
     results = backend.run(todo, options, image_dir)
     try:
         for row in results:
@@ -321,6 +342,7 @@ def _run(backend, todo, options, image_dir, store, run_id: str, progress: bool) 
             rate = 60.0 * len(rows) / max(time.monotonic() - t0, 1e-9)
             bar.label = f"batch: {len(rows) - failed} ok, {failed} failed, {rate:.1f} meshes/min"
             bar(len(rows), len(todo))
+            report("batch", len(rows), len(todo))
     finally:
         results.close()  # now, not when a traceback lets go of it: stops the workers
         bar.close()

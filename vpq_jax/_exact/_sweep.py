@@ -10,21 +10,17 @@ import numpy as np
 from jaxtyping import Float
 
 from .._geometry._mesh import Mesh
+from .._measures import _registry
 from .._measures._formulas import entropy, heuristic, kl
 from ._view import ExactView, exact_views
 
-# Every measure's name and whether larger is better.
-MAXIMISE = {
-    "entropy": True,
-    "entropy_background": True,
-    "kl": False,
-    "heuristic": True,
-    "vmi": False,
-}
-EXACT_MEASURES = ("entropy", "entropy_background", "kl", "heuristic")
+# Every measure's name and whether larger is better (`vq.MAXIMISE`; the registry's).
+MAXIMISE = _registry.MAXIMISE
+# The measures of one exact view, in the order of its measure dict.
+EXACT_MEASURES = _registry.EXACT_MEASURES
 # The measures that carry an error estimate (the heuristic is defined on its image's
 # pixels: it has none), each reported as "<name>_error".
-ERROR_MEASURES = ("entropy", "entropy_background", "kl")
+ERROR_MEASURES = _registry.ERROR_MEASURES
 # A converged value's error is estimated from the change of its last subdivision level
 # (the view's ``step``): where a contour crosses a piece of a face, the piece's centroid
 # ray errs by up to its area, and cutting it in four halves that error (measured: the
@@ -64,12 +60,13 @@ def worst_index(values, maximise: bool, empty: np.ndarray | None = None) -> int:
 
 @jax.jit
 def _scores(sa, background, counts, num_pixels, areas, valid):
-    return {
-        "entropy": entropy(sa),
-        "entropy_background": entropy(sa, background),
-        "kl": kl(sa, areas),
-        "heuristic": heuristic(counts, num_pixels, valid=valid),
-    }
+    values = (
+        entropy(sa),
+        entropy(sa, background),
+        kl(sa, areas),
+        heuristic(counts, num_pixels, valid=valid),
+    )
+    return dict(zip(EXACT_MEASURES, values, strict=True))
 
 
 def _three(a, areas):
@@ -182,12 +179,14 @@ def exact_sweep(
     resolution: int | str = "auto",
     fov: float | None = None,
     errors: bool = True,
-    progress: Callable[[int, int], None] | None = None,
+    progress: bool | Callable | None = None,
 ) -> dict[str, np.ndarray]:
     """Exact measures at every eye: a dict of (views,) arrays keyed by measure name, plus
     ``"visible_faces"`` (0 for a view that sees nothing, whose measures are the empty-view
     values; order views with `ranking`) and with ``errors`` the ``"<measure>_error"``
-    estimates (`view_measures`). The Embree scene is built once for the batch."""
+    estimates (`view_measures`). The Embree scene is built once for the batch.
+    ``progress`` (`vpq_jax._progress.reporter`) gets ``("exact", done, total)`` after
+    each view."""
     rows = [
         view_measures(mesh, v, errors=errors)
         for v in exact_views(mesh, eyes, resolution=resolution, fov=fov, progress=progress)

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-import weakref
 from collections.abc import Callable, Iterator
 
 import numpy as np
@@ -34,7 +33,9 @@ from jaxtyping import Float, Int
 from .._errors import AUTO, CameraError, VPQError, check_resolution
 from .._geometry._camera import Camera, make_camera
 from .._geometry._mesh import Mesh
-from .._memory import require_exact_view
+from .._memory import require, with_margin
+from .._progress import reporter
+from .._state import PerObject
 from . import _converged, _raycast
 
 FOUR_PI = 4.0 * np.pi
@@ -209,15 +210,47 @@ class ExactRenderer:
         )
 
 
-_RENDERERS: weakref.WeakKeyDictionary[Mesh, ExactRenderer] = weakref.WeakKeyDictionary()
+# One renderer per live mesh, dropped with it (`vpq_jax._state.PerObject`).
+_RENDERERS: PerObject[Mesh, ExactRenderer] = PerObject()
 
 
 def renderer(mesh: Mesh) -> ExactRenderer:
     """The cached Embree scene of ``mesh`` (built on first use)."""
-    r = _RENDERERS.get(mesh)
-    if r is None:
-        r = _RENDERERS[mesh] = ExactRenderer(mesh)
-    return r
+    return _RENDERERS.get(mesh, ExactRenderer)
+
+
+# -- memory ----------------------------------------------------------------------------
+
+# The exact pass's peak (`vpq_jax._memory` for how estimates are made and checked): the
+# int32 item buffer (4 B per pixel) and, for the pixels that hit, their solid angles
+# gathered for the per-face sums (4 B more per pixel at most: the image full of mesh); per
+# casting thread, one tile of at most `_raycast.TILE_RAYS` rays (float32 origins and
+# directions, Embree's hit record, the pixels' solid angles and the grazing screen: 44 B
+# per ray); per face, on the mesh's first view, the float64 tables of the grazing
+# re-decision (vertices, edges, altitudes and the faces around each vertex: 360 B per
+# face); 6 MiB for the Embree scene and small arrays.
+EXACT_PIXEL_BYTES = 8
+EXACT_TILE_RAY_BYTES = 44
+EXACT_FACE_BYTES = 360
+EXACT_FIXED_BYTES = 6 * 2**20
+
+
+def exact_view_bytes(resolution: int, faces: int = 0, threads: int | None = None) -> int:
+    """Peak bytes of the first exact view of a mesh of ``faces`` faces at ``resolution`` x
+    ``resolution`` pixels, cast on ``threads`` threads (`_raycast.default_threads`)."""
+    pixels = int(resolution) ** 2
+    threads = _raycast.default_threads() if threads is None else max(1, int(threads))
+    tiles = threads * min(pixels, _raycast.TILE_RAYS) * EXACT_TILE_RAY_BYTES
+    per_face = EXACT_FACE_BYTES * int(faces)
+    return with_margin(EXACT_PIXEL_BYTES * pixels + tiles + per_face + EXACT_FIXED_BYTES)
+
+
+def require_exact_view(resolution: int, faces: int = 0) -> None:
+    """`MemoryLimitError` if an exact view of ``resolution`` pixels a side will not fit."""
+    require(
+        exact_view_bytes(resolution, faces),
+        f"an exact view of {resolution}x{resolution} pixels",
+    )
 
 
 def parse_resolution(
@@ -268,9 +301,7 @@ def exact_view(
     Raises:
         CameraError: eye inside the bounding sphere, bad fov, resolution or target.
     """
-    side, converged = parse_resolution(resolution, image_resolution)
-    cam = make_camera(mesh, eye, resolution=side, fov=fov, target=target, up=up)
-    require_exact_view(cam.resolution, mesh.num_faces)
+    (cam,), converged = view_cameras(mesh, [eye], resolution, image_resolution, fov, target, up)
     return renderer(mesh).view(cam, converged)
 
 
@@ -283,24 +314,41 @@ def exact_views(
     fov: float | None = None,
     target: Float[np.ndarray, "3"] | None = None,
     up: Float[np.ndarray, "3"] | None = None,
-    progress: Callable[[int, int], None] | None = None,
+    progress: bool | Callable | None = None,
 ) -> Iterator[ExactView]:
     """Exact views for a batch of eyes, one at a time (a generator: memory stays per view).
 
-    The Embree scene is built once for the whole batch. ``progress(done, total)`` is called
-    after each view. Arguments as in `exact_view`.
+    The Embree scene is built once for the whole batch. ``progress``
+    (`vpq_jax._progress.reporter`) gets ``("exact", done, total)`` after each view.
+    Arguments as in `exact_view`.
     """
+    report = reporter(progress)
     e = np.asarray(eyes, dtype=np.float64).reshape(-1, 3)
-    side, converged = parse_resolution(resolution, image_resolution)
-    cams = [make_camera(mesh, x, resolution=side, fov=fov, target=target, up=up) for x in e]
-    if cams:  # every camera has the same resolution
-        require_exact_view(cams[0].resolution, mesh.num_faces)
+    cams, converged = view_cameras(mesh, e, resolution, image_resolution, fov, target, up)
     rend = renderer(mesh)  # validated and built before the first view is asked for
 
     def run() -> Iterator[ExactView]:
         for i, cam in enumerate(cams):
             yield rend.view(cam, converged)
-            if progress is not None:
-                progress(i + 1, len(cams))
+            report("exact", i + 1, len(cams))
 
     return run()
+
+
+def view_cameras(
+    mesh: Mesh,
+    eyes: Float[np.ndarray, "views 3"] | list,
+    resolution: int | str,
+    image_resolution: int,
+    fov: float | None,
+    target: Float[np.ndarray, "3"] | None,
+    up: Float[np.ndarray, "3"] | None,
+) -> tuple[list[Camera], bool]:
+    """The validated cameras of `exact_view` and `exact_views` (`make_camera` of each eye
+    at the item buffer's side of `parse_resolution`), whether the views are converged, and
+    `MemoryLimitError` before anything is cast if a view will not fit."""
+    side, converged = parse_resolution(resolution, image_resolution)
+    cams = [make_camera(mesh, x, resolution=side, fov=fov, target=target, up=up) for x in eyes]
+    if cams:  # every camera has the same resolution
+        require_exact_view(cams[0].resolution, mesh.num_faces)
+    return cams, converged

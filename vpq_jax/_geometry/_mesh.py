@@ -11,7 +11,6 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import os
-import sys
 import warnings
 from typing import Any
 
@@ -21,6 +20,7 @@ from jaxtyping import Bool, Float, Int
 
 from .._constants import tol
 from .._errors import DegenerateFacesWarning, MeshError
+from .._internal import frame as internal_frame
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -285,7 +285,7 @@ def check_frame(mesh: Mesh, dtype: Any, what: str) -> None:
 
 def _caller_stacklevel() -> int:
     """Stack level of the first frame outside vpq_jax, so warnings point at user code."""
-    frame, level = sys._getframe(1), 1
+    frame, level = internal_frame(1), 1
     while frame is not None and frame.f_globals.get("__name__", "").startswith("vpq_jax"):
         frame, level = frame.f_back, level + 1
     return level

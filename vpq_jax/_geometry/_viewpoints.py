@@ -6,6 +6,7 @@ import numpy as np
 import trimesh
 from jaxtyping import Float
 
+from .._compat import renamed
 from .._constants import tol
 from .._errors import CameraError
 from .._memory import require_sphere_points
@@ -46,20 +47,23 @@ def sphere_points(n: int, kind: str = "fibonacci") -> Float[np.ndarray, "n 3"]:
     raise ValueError(f"unknown sphere point kind {kind!r}: use 'fibonacci' or 'icosphere'")
 
 
+@renamed(distance_factor="distance")
 def viewpoints(
     mesh: Mesh,
     directions: Float[np.ndarray, "n 3"],
-    distance_factor: float = DEFAULT_DISTANCE_FACTOR,
+    distance: float = DEFAULT_DISTANCE_FACTOR,
 ) -> Float[np.ndarray, "n 3"]:
-    """Eyes ``center + distance_factor * radius * direction`` (directions are normalised)."""
-    if not np.isfinite(distance_factor) or distance_factor <= 1.0 + tol.eye_margin:
+    """Eyes ``center + distance * radius * direction`` (directions are normalised;
+    ``distance`` in bounding radii, once ``distance_factor``)."""
+    # the messages keep the old name: the CLI's --distance-factor and scripts match them
+    if not np.isfinite(distance) or distance <= 1.0 + tol.eye_margin:
         raise CameraError(
-            f"distance_factor must be > 1 (eyes outside the bounding sphere), got {distance_factor}"
+            f"distance_factor must be > 1 (eyes outside the bounding sphere), got {distance}"
         )
-    if distance_factor > tol.max_eye_distance:
+    if distance > tol.max_eye_distance:
         raise CameraError(
             f"distance_factor must be at most {tol.max_eye_distance:g} (bounding radii), got "
-            f"{distance_factor:g}: {_TOO_FAR}"
+            f"{distance:g}: {_TOO_FAR}"
         )
     d = np.asarray(directions, dtype=np.float64)
     if d.shape == (3,):
@@ -69,7 +73,7 @@ def viewpoints(
     norm = np.linalg.norm(d, axis=1, keepdims=True)
     if not np.all(np.isfinite(d)) or not np.all(norm > 0):
         raise CameraError("directions must be finite and non-zero")
-    return mesh.center + distance_factor * mesh.radius * d / norm
+    return mesh.center + distance * mesh.radius * d / norm
 
 
 def check_eye(mesh: Mesh, eye: Float[np.ndarray, "3"], name: str = "eye") -> np.ndarray:

@@ -9,10 +9,8 @@ import subprocess
 
 import numpy as np
 
-from ._sphere import _draw_hemispheres, _limits, _measure_cmap, _prepare
-from ._views import _draw_path, _pyplot, _unit
-
-MAXIMISE = {"kl": False, "entropy": True}
+from .._measures._registry import MAXIMISE
+from ._common import draw_hemispheres, draw_path, limits, measure_cmap, prepare, pyplot, unit
 
 
 def plot_path(
@@ -21,70 +19,82 @@ def plot_path(
     """The soft measure over the viewpoint sphere (background), the initial tour (dashed
     white), the optimised path with each frame coloured by its exact (else soft) measure,
     and the views or keyframes it started through (numbered)."""
-    plt = _pyplot()
+    plt = pyplot()
     maximise = MAXIMISE[path.measure]
-    d, v = _prepare(sphere_eyes - center, sphere_values)
+    d, v = prepare(sphere_eyes - center, sphere_values)
     fig, axes = plt.subplots(1, 2, figsize=(10.5, 4.8), dpi=110)
-    im = _draw_hemispheres(
+    im = draw_hemispheres(
         axes,
         d,
         v,
-        cmap=_measure_cmap(plt, maximise),
-        vmin=_limits(v)[0],
-        vmax=_limits(v)[1],
+        cmap=measure_cmap(plt, maximise),
+        vmin=limits(v)[0],
+        vmax=limits(v)[1],
         marks=[],
         prefix="",
     )
-    dirs = _unit(path.eyes - center)
-    init = _unit(path.initial_eyes - center)
+    dirs = unit(path.eyes - center)
+    init = unit(path.initial_eyes - center)
     quality = path.exact[path.measure] if path.exact is not None else path.soft
     # frames that see nothing (KL +inf) get the colour map's "bad" colour, not the scale
     quality = np.asarray(quality, np.float64)
     finite = np.isfinite(quality)
     quality = np.where(finite, quality, np.nan)
     loop = np.r_[np.arange(len(dirs)), 0] if path.closed else np.arange(len(dirs))
-    pcmap = plt.get_cmap("plasma" if maximise else "plasma_r")
-    qmin, qmax = _limits(quality[finite]) if finite.any() else (0.0, 1.0)
+    qmin, qmax = limits(quality[finite]) if finite.any() else (0.0, 1.0)
+    style = dict(cmap=plt.get_cmap("plasma" if maximise else "plasma_r"), vmin=qmin, vmax=qmax)
     sc = None
     for ax, sign in zip(axes, (1.0, -1.0), strict=True):
-        _draw_path(ax, sign, init[loop], color="white", lw=1.2, ls="--", alpha=0.9)
-        _draw_path(ax, sign, dirs[loop], color="black", lw=2.2)
-        on = (dirs[:, 2] >= 0) == (sign > 0)
-        sc = ax.scatter(
-            sign * dirs[on, 0],
-            dirs[on, 1],
-            c=np.asarray(quality)[on],
-            cmap=pcmap,
-            vmin=qmin,
-            vmax=qmax,
-            s=16,
-            edgecolors="black",
-            linewidths=0.3,
-            zorder=5,
-        )
-        for i, k in enumerate(path.key_frames):
-            if (init[k, 2] >= 0) == (sign > 0):
-                ax.annotate(
-                    str(i + 1),
-                    (sign * init[k, 0], init[k, 1]),
-                    color="white",
-                    fontsize=9,
-                    fontweight="bold",
-                    ha="center",
-                    va="center",
-                    zorder=6,
-                    bbox=dict(boxstyle="circle,pad=0.15", fc="black", ec="white", lw=0.6),
-                )
-        if on[0]:
-            ax.scatter(
-                [sign * dirs[0, 0]],
-                [dirs[0, 1]],
-                marker="s",
-                s=60,
-                c="lime",
-                edgecolors="black",
-                zorder=7,
+        sc = _draw_frames(ax, sign, dirs, init, loop, quality, path.key_frames, style)
+    _path_legend(fig, axes, im, sc, path, maximise)
+    fig.suptitle(title, fontsize=12)
+    fig.savefig(os.fspath(out), bbox_inches="tight")
+    plt.close(fig)
+
+
+def _draw_frames(ax, sign: float, dirs, init, loop, quality, key_frames, style: dict):
+    """On the hemisphere seen from ``sign * z``: the initial tour and the path through the
+    frames ``loop``, each frame a dot coloured by ``quality`` (``style``: colour map and
+    limits), the views it started through numbered, and the first frame a square. Returns
+    the dots (for a colour bar)."""
+    draw_path(ax, sign, init[loop], color="white", lw=1.2, ls="--", alpha=0.9)
+    draw_path(ax, sign, dirs[loop], color="black", lw=2.2)
+    on = (dirs[:, 2] >= 0) == (sign > 0)
+    sc = ax.scatter(
+        sign * dirs[on, 0],
+        dirs[on, 1],
+        c=np.asarray(quality)[on],
+        s=16,
+        edgecolors="black",
+        linewidths=0.3,
+        zorder=5,
+        **style,
+    )
+    for i, k in enumerate(key_frames):
+        if (init[k, 2] >= 0) == (sign > 0):
+            ax.annotate(
+                str(i + 1),
+                (sign * init[k, 0], init[k, 1]),
+                color="white",
+                fontsize=9,
+                fontweight="bold",
+                ha="center",
+                va="center",
+                zorder=6,
+                bbox=dict(boxstyle="circle,pad=0.15", fc="black", ec="white", lw=0.6),
             )
+    if on[0]:
+        ax.scatter(
+            [sign * dirs[0, 0]], [dirs[0, 1]], marker="s", s=60, c="lime", edgecolors="black",
+            zorder=7,
+        )  # fmt: skip
+    return sc
+
+
+def _path_legend(fig, axes, im, sc, path, maximise: bool) -> None:
+    """`plot_path`'s colour bars (the sphere's measure, the frames' quality) and legend."""
+    from matplotlib.lines import Line2D
+
     better = "higher" if maximise else "lower"
     bar = fig.colorbar(im, ax=axes, shrink=0.75, pad=0.02, location="left")
     bar.set_label(f"soft {path.measure} over the sphere ({better} is better)")
@@ -94,8 +104,6 @@ def plot_path(
     if not maximise:
         bar.ax.invert_yaxis()
         bar2.ax.invert_yaxis()
-    from matplotlib.lines import Line2D
-
     handles = [
         Line2D([], [], color="black", lw=2.2),
         Line2D([], [], color="grey", lw=1.2, ls="--"),
@@ -105,16 +113,13 @@ def plot_path(
     fig.legend(
         handles, labels, loc="lower center", ncol=3, frameon=False, bbox_to_anchor=(0.5, -0.03)
     )
-    fig.suptitle(title, fontsize=12)
-    fig.savefig(os.fspath(out), bbox_inches="tight")
-    plt.close(fig)
 
 
 def plot_quality(path, out, title: str) -> None:
     """The measure per frame (exact, and the initial path's when known, each with the band
     of its error estimates where it carries them) and the cumulative fraction of the
     surface seen, against the frame index."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7.5, 4.0), dpi=110)
     t = np.arange(path.frames)
     if path.exact is not None:

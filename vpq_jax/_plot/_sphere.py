@@ -1,10 +1,6 @@
-"""The viewpoint sphere coloured by a measure, as two opposite hemispheres side by side.
-
-Like Sbert et al. 2005 (Fig. 2 c-d): orthographic pictures of the unit sphere of view
-directions seen from +z ("front") and from -z ("back"), each with +y up. Every pixel of a
-disk is a direction; its colour interpolates the measure at the nearest sample directions
-with von Mises (spherical Gaussian) weights.
-"""
+"""The viewpoint sphere coloured by a measure, as two opposite hemispheres side by side
+(`vpq_jax._plot._common`, after Sbert et al. 2005, Fig. 2 c-d), and the soft-versus-exact
+picture of `verify`."""
 
 from __future__ import annotations
 
@@ -13,45 +9,10 @@ import os
 import numpy as np
 from jaxtyping import Float
 
-_DISK_PIXELS = 321
-_NEIGHBOURS = 6
+from .._measures._registry import MAXIMISE, PIXEL_MEASURES
+from ._common import draw_hemispheres, limits, measure_cmap, measure_unit, prepare, pyplot
+
 _EXTRA_MARKERS = ("o", "D", "s", "^", "v", "P")
-
-
-def hemisphere_directions(pixels: int, sign: float) -> tuple[np.ndarray, np.ndarray]:
-    """Directions (pixels, pixels, 3) of an orthographic picture of the unit sphere seen
-    from ``sign * z`` with +y up (NaN outside the disk), and the inside-disk mask.
-
-    From +z the picture's right is +x; from -z it is -x (the camera is turned round)."""
-    u = (np.arange(pixels) + 0.5) / pixels * 2.0 - 1.0
-    x, y = np.meshgrid(u, -u)  # row 0 at the top: y = +1
-    r2 = x * x + y * y
-    inside = r2 <= 1.0
-    z = np.sqrt(np.clip(1.0 - r2, 0.0, None))
-    d = np.stack([sign * x, y, sign * z], axis=-1)
-    d[~inside] = np.nan
-    return d, inside
-
-
-def interpolate(
-    directions: Float[np.ndarray, "n 3"],
-    values: Float[np.ndarray, " n"],
-    queries: Float[np.ndarray, "m 3"],
-    k: int = _NEIGHBOURS,
-) -> Float[np.ndarray, " m"]:
-    """Values at unit ``queries`` from the ``k`` nearest samples, von Mises weighted with a
-    width of half the mean sample spacing sqrt(4 pi / n)."""
-    from scipy.spatial import cKDTree
-
-    n = len(directions)
-    k = min(k, n)
-    sigma = 0.5 * np.sqrt(4 * np.pi / n)
-    chord, idx = cKDTree(directions).query(queries, k=k)
-    chord, idx = chord.reshape(len(queries), k), idx.reshape(len(queries), k)
-    cos = 1.0 - 0.5 * chord**2
-    logw = (cos - 1.0) / sigma**2
-    w = np.exp(logw - logw.max(axis=1, keepdims=True))
-    return (w * values[idx]).sum(axis=1) / w.sum(axis=1)
 
 
 def plot_sphere(
@@ -76,16 +37,12 @@ def plot_sphere(
         title: figure title; a default names the measure and the sample count.
         marks: extra labelled (3,) directions to mark (e.g. an optimiser's result).
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    d, v = _prepare(directions, values)
+    plt = pyplot()
+    d, v = prepare(directions, values)
     best = int(np.argmax(v) if maximise else np.argmin(v))
     worst = int(np.argmin(v) if maximise else np.argmax(v))
-    cmap = _measure_cmap(plt, maximise)
-    vmin, vmax = _limits(v)
+    cmap = measure_cmap(plt, maximise)
+    vmin, vmax = limits(v)
 
     fig, axes = plt.subplots(1, 2, figsize=(10.0, 4.6), dpi=110)
     marks_all = [
@@ -96,7 +53,7 @@ def plot_sphere(
         marker = _EXTRA_MARKERS[i % len(_EXTRA_MARKERS)]
         style = dict(marker=marker, s=90, c=f"C{i + 1}", edgecolors="black")
         marks_all.append((np.asarray(vec, dtype=np.float64), style, name_i))
-    im = _draw_hemispheres(axes, d, v, cmap=cmap, vmin=vmin, vmax=vmax, marks=marks_all)
+    im = draw_hemispheres(axes, d, v, cmap=cmap, vmin=vmin, vmax=vmax, marks=marks_all)
 
     bar = fig.colorbar(im, ax=axes, shrink=0.8, pad=0.03)
     bar.set_label(f"{label} ({'higher' if maximise else 'lower'} is better)")
@@ -125,16 +82,6 @@ def plot_sphere(
     plt.close(fig)
 
 
-# Units of the measures, for colour-bar labels (natural logarithms throughout).
-UNITS = {
-    "entropy": "nats",
-    "entropy_background": "nats",
-    "kl": "nats",
-    "heuristic": "unitless",
-    "vmi": "nats",
-}
-
-
 def plot_verify(report, path: str | os.PathLike[str], *, measure: str = "kl") -> None:
     """Save the soft-versus-exact picture of a `VerifyReport`: three rows of the two
     hemispheres of `plot_sphere`, the exact pass and the soft model on one colour scale,
@@ -142,47 +89,57 @@ def plot_verify(report, path: str | os.PathLike[str], *, measure: str = "kl") ->
     view starred and the soft model's best view circled on every row); and below them the
     difference per view, views in order of their exact value, with the exact values' own
     error estimate as a band around 0 (`plot_error_band`)."""
-    import matplotlib
+    plt = pyplot()
+    d, exact, soft, error = _verify_values(report, measure)
+    maximise = MAXIMISE[measure]
+    pick = np.argmax if maximise else np.argmin
+    best_exact, best_soft = int(pick(exact)), int(pick(soft))
+    fig = plt.figure(figsize=(9.0, 16.0), dpi=110, layout="constrained")
+    grid = fig.add_gridspec(4, 2, height_ratios=(1.0, 1.0, 1.0, 0.75))
+    axes = np.array([[fig.add_subplot(grid[r, c]) for c in range(2)] for r in range(3)])
+    _verify_spheres(plt, fig, axes, report, measure, d, exact, soft, (best_exact, best_soft))
+    plot_error_band(fig.add_subplot(grid[3, :]), exact, soft, error, measure=measure)
+    _verify_legend(fig, report, measure, exact, best_exact, best_soft)
+    fig.savefig(os.fspath(path), bbox_inches="tight")
+    plt.close(fig)
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.lines import Line2D
 
-    from .._exact._sweep import MAXIMISE
-
+def _verify_values(report, measure: str):
+    """The unit directions and the exact values, soft values and exact error estimates
+    (None if there are none) of ``measure`` at the views where all are finite."""
     if measure not in report.soft or measure not in report.exact:
         raise ValueError(f"unknown measure {measure!r}: use one of {sorted(report.soft)}")
-    maximise = MAXIMISE[measure]
     soft = np.asarray(report.soft[measure], dtype=np.float64)
     exact = np.asarray(report.exact[measure], dtype=np.float64)
     error = report.exact.get(f"{measure}_error")
     dirs = np.asarray(report.directions, dtype=np.float64)
     keep = np.isfinite(soft) & np.isfinite(exact) & np.all(np.isfinite(dirs), axis=1)
-    d, exact = _prepare(dirs[keep], exact[keep])  # keeps every row: directions are unit
-    soft = soft[keep]
+    d, exact = prepare(dirs[keep], exact[keep])  # keeps every row: directions are unit
     error = None if error is None else np.asarray(error, dtype=np.float64)[keep]
+    return d, exact, soft[keep], error
+
+
+def _verify_spheres(plt, fig, axes, report, measure: str, d, exact, soft, best) -> None:
+    """`plot_verify`'s three rows of hemispheres (exact, soft, soft - exact) on ``axes``
+    (3 x 2), the exact and soft best views (indices ``best``) marked on each, and their
+    colour bars."""
+    maximise = MAXIMISE[measure]
     err = soft - exact
-    pick = np.argmax if maximise else np.argmin
-    best_exact, best_soft = int(pick(exact)), int(pick(soft))
     marks = [
-        (d[best_exact], dict(marker="*", s=320, c="red", edgecolors="white"), "exact best"),
+        (d[best[0]], dict(marker="*", s=320, c="red", edgecolors="white"), "exact best"),
         (
-            d[best_soft],
+            d[best[1]],
             dict(marker="o", s=110, facecolors="none", edgecolors="magenta", linewidths=2.2),
             "soft best",
         ),
     ]
-    unit = UNITS.get(measure, "")
+    unit = measure_unit(measure)
     better = "higher" if maximise else "lower"
-    cmap = _measure_cmap(plt, maximise)
-    vmin, vmax = _limits(np.concatenate([exact, soft]))
+    cmap = measure_cmap(plt, maximise)
+    vmin, vmax = limits(np.concatenate([exact, soft]))
     span = float(np.abs(err).max())
     span = span if span > 0 else 1e-12
     diverging = plt.get_cmap("RdBu_r").with_extremes(bad=(0, 0, 0, 0))
-
-    fig = plt.figure(figsize=(9.0, 16.0), dpi=110, layout="constrained")
-    grid = fig.add_gridspec(4, 2, height_ratios=(1.0, 1.0, 1.0, 0.75))
-    axes = np.array([[fig.add_subplot(grid[r, c]) for c in range(2)] for r in range(3)])
     rows = (
         (f"exact ({_exact_kind(report, measure)})", exact, cmap, vmin, vmax),
         (f"soft model ({report.samples} sample views)", soft, cmap, vmin, vmax),
@@ -191,7 +148,7 @@ def plot_verify(report, path: str | os.PathLike[str], *, measure: str = "kl") ->
     images = []
     for row, (name, values, cm, lo, hi) in zip(axes, rows, strict=True):
         images.append(
-            _draw_hemispheres(
+            draw_hemispheres(
                 row, d, values, cmap=cm, vmin=lo, vmax=hi, marks=marks, prefix=f"{name}\n"
             )
         )
@@ -201,7 +158,11 @@ def plot_verify(report, path: str | os.PathLike[str], *, measure: str = "kl") ->
         bar.ax.invert_yaxis()  # better at the top, as in plot_sphere
     ebar = fig.colorbar(images[2], ax=axes[2, :].ravel().tolist(), shrink=0.8)
     ebar.set_label(f"soft − exact {measure} ({unit}; red: soft too high)")
-    plot_error_band(fig.add_subplot(grid[3, :]), exact, soft, error, measure=measure)
+
+
+def _verify_legend(fig, report, measure: str, exact, best_exact: int, best_soft: int) -> None:
+    """`plot_verify`'s legend of the two best views and its title with the statistics."""
+    from matplotlib.lines import Line2D
 
     st = report.stats.get(measure, {})
     handles = [
@@ -228,14 +189,12 @@ def plot_verify(report, path: str | os.PathLike[str], *, measure: str = "kl") ->
         f"{len(exact)} viewpoints\n{summary}",
         fontsize=13,
     )
-    fig.savefig(os.fspath(path), bbox_inches="tight")
-    plt.close(fig)
 
 
 def _exact_kind(report, measure: str) -> str:
     """The exact values of ``measure`` in a `VerifyReport`: converged, or from an item
     buffer (always so for the heuristic, which is defined on pixels)."""
-    if report.resolution == "auto" and measure != "heuristic":
+    if report.resolution == "auto" and measure not in PIXEL_MEASURES:
         return "converged"
     return f"{report.image_resolution}² item buffer"
 
@@ -280,73 +239,3 @@ def plot_error_band(ax, exact, soft, error, *, measure: str) -> None:
     else:
         ax.set_title(f"{measure}: the soft model's error and the exact pass's own", fontsize=10)
     ax.legend(loc="upper left", fontsize=8)
-
-
-def _prepare(directions, values) -> tuple[np.ndarray, np.ndarray]:
-    """Validated float64 (n, 3) unit directions and (n,) values, non-finite samples and
-    zero directions left out."""
-    d = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
-    v = np.asarray(values, dtype=np.float64).reshape(-1)
-    if len(d) != len(v):
-        raise ValueError(f"directions has {len(d)} rows but values has {len(v)}")
-    ok = np.isfinite(v) & np.all(np.isfinite(d), axis=1) & (np.linalg.norm(d, axis=1) > 0)
-    if not ok.any():
-        raise ValueError("no finite values to plot")
-    d, v = d[ok], v[ok]
-    return d / np.linalg.norm(d, axis=1, keepdims=True), v
-
-
-def _measure_cmap(plt, maximise: bool):
-    """viridis running so that better is brighter; NaN (outside the disks) transparent."""
-    return plt.get_cmap("viridis" if maximise else "viridis_r").with_extremes(bad=(0, 0, 0, 0))
-
-
-def _limits(v: np.ndarray) -> tuple[float, float]:
-    vmin, vmax = float(v.min()), float(v.max())
-    if vmax <= vmin:
-        vmin, vmax = vmin - 0.5, vmax + 0.5
-    return vmin, vmax
-
-
-def _draw_hemispheres(axes, d, v, *, cmap, vmin, vmax, marks, prefix: str = ""):
-    """Draw the front (+z) and back (-z) hemispheres of ``v`` on two axes, with ``marks``
-    ((3,) direction, scatter style, label) on the hemisphere each belongs to; return the
-    last image (for a colour bar)."""
-    im = None
-    for ax, sign, name in zip(axes, (1.0, -1.0), ("front (+z)", "back (-z)"), strict=True):
-        q, inside = hemisphere_directions(_DISK_PIXELS, sign)
-        img = np.full(inside.shape, np.nan)
-        img[inside] = interpolate(d, v, q[inside])
-        im = ax.imshow(img, cmap=cmap, vmin=vmin, vmax=vmax, extent=(-1, 1, -1, 1))
-        _decorate(ax, sign, prefix + name)
-        for vec, style, label in marks:
-            _mark(ax, sign, vec, label=label, **style)
-    return im
-
-
-def _decorate(ax, sign: float, name: str) -> None:
-    """Rim, faint graticule (elevations 30 and 60 degrees, azimuths every 45) and axes."""
-    t = np.linspace(0, 2 * np.pi, 200)
-    ax.plot(np.cos(t), np.sin(t), color="black", lw=1.0)
-    for elev in (30, 60):
-        r = np.cos(np.radians(elev))
-        ax.plot(r * np.cos(t), r * np.sin(t), color="white", lw=0.5, alpha=0.5)
-    for az in np.radians(np.arange(0, 180, 45)):
-        ax.plot([-np.cos(az), np.cos(az)], [-np.sin(az), np.sin(az)], "w-", lw=0.5, alpha=0.5)
-    ax.annotate("+x", xy=(sign * 1.0, 0), xytext=(sign * 1.12, 0), ha="center", va="center")
-    ax.annotate("+y", xy=(0, 1.0), xytext=(0, 1.1), ha="center", va="center")
-    ax.set_title(name)
-    ax.set_xlim(-1.2, 1.2)
-    ax.set_ylim(-1.2, 1.2)
-    ax.set_aspect("equal")
-    ax.axis("off")
-
-
-def _mark(ax, sign: float, vec: np.ndarray, *, label: str, **style) -> None:
-    """Mark a direction on the hemisphere it belongs to (z >= 0 front, z < 0 back)."""
-    n = np.linalg.norm(vec)
-    if not n > 0:
-        return
-    x, y, z = vec / n
-    if (z >= 0) == (sign > 0):
-        ax.scatter([sign * x], [y], zorder=5, label=label, **{"linewidths": 1.0, **style})

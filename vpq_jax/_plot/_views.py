@@ -7,46 +7,23 @@ import os
 
 import numpy as np
 
-from ._sphere import _draw_hemispheres, _limits, _measure_cmap, _prepare
-
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    v = np.asarray(v, np.float64)
-    return v / np.linalg.norm(v, axis=-1, keepdims=True)
-
-
-def _draw_path(ax, sign: float, dirs: np.ndarray, **style) -> None:
-    """A polyline of unit directions on the hemisphere seen from ``sign * z`` (the parts
-    on the other hemisphere are left out)."""
-    on = (dirs[:, 2] >= 0) == (sign > 0)
-    x = np.where(on, sign * dirs[:, 0], np.nan)
-    y = np.where(on, dirs[:, 1], np.nan)
-    ax.plot(x, y, **style)
+from ._common import draw_hemispheres, draw_path, limits, measure_cmap, prepare, pyplot, unit
 
 
 def plot_search(result, center: np.ndarray, path: str | os.PathLike[str], title: str) -> None:
     """The coarse soft sweep of a `BestView` over the sphere, with every start (white
     dots), its path to its end point (white lines) and the winner (red star)."""
-    plt = _pyplot()
-    d, v = _prepare(result.coarse_eyes - center, result.coarse_values)
-    cmap = _measure_cmap(plt, result.maximise)
-    vmin, vmax = _limits(v)
+    plt = pyplot()
+    d, v = prepare(result.coarse_eyes - center, result.coarse_values)
+    cmap = measure_cmap(plt, result.maximise)
+    vmin, vmax = limits(v)
     fig, axes = plt.subplots(1, 2, figsize=(10.0, 4.6), dpi=110)
-    im = _draw_hemispheres(axes, d, v, cmap=cmap, vmin=vmin, vmax=vmax, marks=[])
-    starts = _unit(result.start_eyes - center)
-    best = _unit(result.eye - center)
+    im = draw_hemispheres(axes, d, v, cmap=cmap, vmin=vmin, vmax=vmax, marks=[])
+    starts = unit(result.start_eyes - center)
+    best = unit(result.eye - center)
     for ax, sign in zip(axes, (1.0, -1.0), strict=True):
         for trace in result.trace:
-            _draw_path(ax, sign, _unit(trace - center), color="white", lw=1.0, alpha=0.9)
+            draw_path(ax, sign, unit(trace - center), color="white", lw=1.0, alpha=0.9)
         on = (starts[:, 2] >= 0) == (sign > 0)
         ax.scatter(
             sign * starts[on, 0],
@@ -94,7 +71,7 @@ def plot_search(result, center: np.ndarray, path: str | os.PathLike[str], title:
 
 def plot_views(images: list[np.ndarray], captions: list[str], path, title: str) -> None:
     """A grid of rendered views (RGB arrays), numbered from 1, with a caption each."""
-    plt = _pyplot()
+    plt = pyplot()
     n = len(images)
     cols = min(n, 3)
     rows = -(-n // cols)
@@ -133,7 +110,7 @@ def plot_kl_curve(
     """Mixture KL against the number of views, one line per entry of ``curves`` (with a
     band of ± ``errors[label]``, the exact values' error estimates, where given and
     finite) and one marker per entry ``label: (views, KL)`` of ``points``."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.0, 4.0), dpi=110)
     for i, (label, c) in enumerate(curves.items()):
         x = np.arange(1, len(c) + 1)

@@ -28,6 +28,8 @@ import os
 import platform
 from pathlib import Path
 
+from ._internal import backends_started as _backends_started  # a seam tests replace
+
 MIN_COMPILE_SECONDS = 0.2  # cache only programs that took at least this long to compile
 AVX512_CAP = "AVX2"  # XLA's instruction-set cap on AVX-512 hosts (see the module docstring)
 _MAX_ISA = "--xla_cpu_max_isa"
@@ -88,13 +90,3 @@ def _host_cpu_flags() -> frozenset[str]:
     except OSError:
         pass
     return frozenset()
-
-
-def _backends_started() -> bool:
-    """Whether JAX has started its backends (after which XLA_FLAGS no longer applies)."""
-    try:
-        from jax._src import xla_bridge
-
-        return bool(xla_bridge.backends_are_initialized())
-    except (ImportError, AttributeError):  # another JAX: assume the worst
-        return True

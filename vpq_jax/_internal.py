@@ -10,6 +10,9 @@ aside). Each function here wraps one such access and says why there is no public
   warnings point at the user's line (`warnings.warn` has no "skip this package" option).
 - `result_codes`: the integer codes of an ``optimistix.RESULTS`` value
   (``equinox.Enumeration`` items keep them in ``_value``; there is no public accessor).
+- `backends_started`: whether JAX has started its backends (``jax._src.xla_bridge``),
+  after which ``XLA_FLAGS`` no longer applies (`vpq_jax._cache`); JAX has no public way
+  to ask that does not start them.
 
 Other modules of vpq_jax never import underscore names from each other: what several
 modules share is a public name of a private module.
@@ -36,3 +39,13 @@ def frame(depth: int) -> FrameType | None:
 def result_codes(results: Any) -> Any:
     """The integer code array of an ``optimistix.RESULTS`` value (or of one member)."""
     return results._value
+
+
+def backends_started() -> bool:
+    """Whether JAX has started its backends (True if it cannot tell: assume the worst)."""
+    try:
+        from jax._src import xla_bridge
+
+        return bool(xla_bridge.backends_are_initialized())
+    except (ImportError, AttributeError):  # another JAX
+        return True

@@ -18,6 +18,12 @@
   stalls until a background compilation ends). The pauses are counted: the collector
   comes back on when the last one ends, and only if it was on when the first began.
 
+Other process state, each with its own reason to stay where it is: the casting threads
+(`vpq_jax._exact._raycast.run_all`: one pool, grown on demand, forgotten in a forked
+child), a batch worker's one-time setup (`vpq_jax._batch._pool.setup_worker`: CPU pinning,
+before jax starts) and JAX's persistent compilation cache (`vpq_jax._cache`: a setting of
+JAX's own).
+
 Nothing here imports jax or numpy.
 """
 

@@ -10,6 +10,7 @@ with the same content hash and options, then hands the rest to a backend
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import os
 import sys
 import time
@@ -146,9 +147,10 @@ def plan(inputs: Inputs, store: ResultStore, options: BatchOptions, retry_errors
 
 def load_dask():
     """The `_dask` module; `BatchError` naming the extra if dask.distributed is not
-    installed."""
+    installed. (Imported by name, through ``sys.modules``: ``from . import _dask`` would
+    take a package attribute left over from an earlier import.)"""
     try:
-        from . import _dask
+        _dask = importlib.import_module(f"{__package__}._dask")
     except ImportError as exc:
         if (exc.name or "").split(".")[0] not in ("dask", "distributed"):
             raise

@@ -1,0 +1,103 @@
+"""The process state helpers (`vpq_jax._state`): per-object caches, token registries and
+the garbage-collector pause."""
+
+from __future__ import annotations
+
+import gc
+import threading
+import weakref
+
+import pytest
+
+from vpq_jax._state import PerObject, Tokens, gc_paused
+
+
+class _Key:
+    """Hashes by identity, weakly referenceable (as `Mesh`)."""
+
+
+def test_per_object_builds_once_and_forgets_with_the_object() -> None:
+    cache: PerObject[_Key, list] = PerObject()
+    calls = []
+    a = _Key()
+    first = cache.get(a, lambda k: calls.append(1) or [len(calls)])
+    assert cache.get(a, lambda k: calls.append(1) or []) is first and len(calls) == 1
+    assert a in cache and len(cache) == 1
+    del a
+    gc.collect()
+    assert len(cache) == 0  # dropped with its object: no value for a later object
+
+
+def test_per_object_pop() -> None:
+    cache: PerObject[_Key, int] = PerObject()
+    a = _Key()
+    assert cache.pop(a) is None and cache.pop(a, 5) == 5
+    cache.get(a, lambda k: 1)
+    assert cache.pop(a) == 1 and a not in cache
+
+
+def test_tokens_are_stable_bounded_and_first_in_first_out() -> None:
+    reg: Tokens[str] = Tokens(limit=2)
+    a, b, c = [1.5], [2.5], [3.5]
+    ta = reg.token((a,), lambda: "a")
+    assert reg.token((a,), lambda: "not again") == ta and reg[ta] == "a"
+    tb = reg.token((a, b), lambda: "ab")  # a tuple of objects is one key, in order
+    assert tb != ta and reg.token((b, a), lambda: "ba") not in (ta, tb)
+    assert len(reg) == 2
+    with pytest.raises(KeyError):
+        reg[ta]  # the oldest was dropped
+    assert reg[reg.token((c,), lambda: "c")] == "c" and len(reg) == 2
+
+
+def test_tokens_hold_their_keys_while_registered() -> None:
+    reg: Tokens[int] = Tokens(limit=1)
+    key = _Key()
+    alive = weakref.ref(key)
+    token = reg.token((key,), lambda: 7)
+    del key
+    gc.collect()
+    # the key object lives as long as its entry: no new object can take its id
+    assert alive() is not None and reg[token] == 7
+    reg.token((_Key(),), lambda: 8)  # drops the first entry, and with it its key
+    gc.collect()
+    assert alive() is None
+    with pytest.raises(ValueError, match="limit must be at least 1"):
+        Tokens(0)
+
+
+def test_gc_paused_nests_and_restores() -> None:
+    was = gc.isenabled()
+    gc.enable()
+    try:
+        with gc_paused():
+            assert not gc.isenabled()
+            with gc_paused():
+                assert not gc.isenabled()
+            assert not gc.isenabled()  # the outer pause still runs
+        assert gc.isenabled()
+        gc.disable()
+        with gc_paused():
+            pass
+        assert not gc.isenabled()  # off before the pause: left off
+    finally:
+        (gc.enable if was else gc.disable)()
+
+
+def test_gc_paused_across_threads() -> None:
+    gc.enable()
+    inside, release = threading.Event(), threading.Event()
+
+    def hold() -> None:
+        with gc_paused():
+            inside.set()
+            release.wait()
+
+    t = threading.Thread(target=hold)
+    t.start()
+    inside.wait()
+    with gc_paused():
+        pass
+    assert not gc.isenabled()  # the thread's pause has not ended
+    release.set()
+    t.join()
+    assert gc.isenabled()

@@ -214,40 +214,9 @@ def bucket_table(start, cols):
 
 
 @nb.njit(cache=True, nogil=True)
-def classify(
-    tri,
-    which,
-    owner,
-    target,
-    depth,
-    right,
-    up,
-    forward,
-    scale,
-    near,
-    grid,
-    bucket,
-    start,
-    segs,
-    table,
-    box,
-    slen,
-    su0,
-    sv0,
-    su1,
-    sv1,
-    p0,
-    p1,
-    normal,
-    offset,
-    shown,
-    img_scale,
-    min_size,
-    flag,
-    outside,
-    size,
-    centre,
-):
+def classify(tri, which, owner, target, depth, right, up, forward, scale, near, grid, bucket,
+             start, segs, table, box, slen, su0, sv0, su1, sv1, p0, p1, normal, offset, shown,
+             img_scale, min_size, flag, outside, size, centre):  # fmt: skip
     """For each triangle ``tri[which[k]]`` (3 corners, bounding-sphere frame, a piece of
     face ``owner[k]``): project it into mask cells (u right, v down; ``scale`` cells per
     unit of the image plane at depth 1, one cell of margin, the image spanning
@@ -268,21 +237,11 @@ def classify(
     uu = np.empty(3)
     vv = np.empty(3)
     for k in range(which.shape[0]):
-        t = which[k]
         f = owner[k]
         flag[k] = 0
         outside[k] = 0
         centre[k] = 0
-        behind = False
-        for j in range(3):
-            x, y, d = _camera(
-                tri[t, j, 0], tri[t, j, 1], tri[t, j, 2], target, depth, right, up, forward
-            )
-            if d <= near:
-                behind = True
-                d = 1.0
-            uu[j], vv[j] = _cells(x, y, d, scale, grid)
-        if behind:
+        if _project(tri, which[k], target, depth, right, up, forward, near, scale, grid, uu, vv):
             flag[k] = 1
             size[k] = np.inf
             continue
@@ -316,16 +275,40 @@ def classify(
             )  # fmt: skip
         flag[k] = 1 if found else 0
         if img_scale > 0 and not found and size[k] > min_size and not shown[f]:
-            centre[k] = _holds(
-                (ax - 1.0) * img_scale,
-                (ay - 1.0) * img_scale,
-                (bx - 1.0) * img_scale,
-                (by - 1.0) * img_scale,
-                (cx - 1.0) * img_scale,
-                (cy - 1.0) * img_scale,
-                s,
-                int(round(img_scale * grid)),
-            )
+            centre[k] = _holds_in_image(ax, ay, bx, by, cx, cy, s, img_scale, grid)
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def _project(tri, t, target, depth, right, up, forward, near, scale, grid, uu, vv):
+    """The corners of triangle ``tri[t]`` in mask cells (`_cells`) into ``uu`` and ``vv``;
+    whether one of them is within ``near`` of the eye plane or behind it (its cells are
+    then those of depth 1, and meaningless)."""
+    behind = False
+    for j in range(3):
+        x, y, d = _camera(
+            tri[t, j, 0], tri[t, j, 1], tri[t, j, 2], target, depth, right, up, forward
+        )
+        if d <= near:
+            behind = True
+            d = 1.0
+        uu[j], vv[j] = _cells(x, y, d, scale, grid)
+    return behind
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def _holds_in_image(ax, ay, bx, by, cx, cy, s, img_scale, grid):
+    """`_holds` of the triangle with corners in mask cells (the image from cell 1, with
+    ``img_scale`` pixels per cell)."""
+    return _holds(
+        (ax - 1.0) * img_scale,
+        (ay - 1.0) * img_scale,
+        (bx - 1.0) * img_scale,
+        (by - 1.0) * img_scale,
+        (cx - 1.0) * img_scale,
+        (cy - 1.0) * img_scale,
+        s,
+        int(round(img_scale * grid)),
+    )
 
 
 @nb.njit(cache=True, nogil=True)

@@ -185,8 +185,7 @@ def exact_sweep(
     ``"visible_faces"`` (0 for a view that sees nothing, whose measures are the empty-view
     values; order views with `ranking`) and with ``errors`` the ``"<measure>_error"``
     estimates (`view_measures`). The Embree scene is built once for the batch.
-    ``progress`` (`vpq_jax._progress.reporter`) gets ``("exact", done, total)`` after
-    each view."""
+    ``progress``: as `exact_views`'s (`vpq_jax._progress.reporter`)."""
     rows = [
         view_measures(mesh, v, errors=errors)
         for v in exact_views(mesh, eyes, resolution=resolution, fov=fov, progress=progress)

@@ -319,8 +319,8 @@ def exact_views(
     """Exact views for a batch of eyes, one at a time (a generator: memory stays per view).
 
     The Embree scene is built once for the whole batch. ``progress``
-    (`vpq_jax._progress.reporter`) gets ``("exact", done, total)`` after each view.
-    Arguments as in `exact_view`.
+    (`vpq_jax._progress.reporter`) gets ``("exact", 0, 0)`` when the first view is asked
+    for and ``("exact", done, total)`` after each view. Arguments as in `exact_view`.
     """
     report = reporter(progress)
     e = np.asarray(eyes, dtype=np.float64).reshape(-1, 3)
@@ -328,6 +328,7 @@ def exact_views(
     rend = renderer(mesh)  # validated and built before the first view is asked for
 
     def run() -> Iterator[ExactView]:
+        report("exact", 0, 0)  # the stage starts (a (done, total) callback is not called)
         for i, cam in enumerate(cams):
             yield rend.view(cam, converged)
             report("exact", i + 1, len(cams))

@@ -82,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
         "resolution": args.resolution,
         "samples": args.samples,
         "candidates": args.candidates,
-        "distance_factor": args.distance,  # keyword renamed in issue 16
+        "distance_factor": args.distance,  # BatchOptions keeps the stored key
         "x64": args.x64,
     }
     BatchOptions(**settings)
@@ -110,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         result = batch(inputs, args.out, workers=workers, **common)
     if args.json:
-        print(dumps(result.summary()))  # strict, as every --json
+        print(dumps(result.to_dict()))  # strict, as every --json
     else:
         print(result.table())
     return 1 if args.strict and result.errors else 0

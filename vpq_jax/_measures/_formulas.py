@@ -102,6 +102,15 @@ def kl(solid_angles: PerFaceLike, face_areas: Float[ArrayLike, " faces"]) -> Sca
     return jnp.where(nonempty(a), (plogq(p, p) - plogq(p, q)).sum(axis=-1), jnp.inf)
 
 
+def kl_log_q(a: Float[Array, "*batch faces"], log_q: Float[Array, " faces"]) -> Scalar:
+    """`kl` with the true distribution given by its logarithm, log q_i = log(A_i / A_T)
+    (0 for degenerate faces, whose p_i is 0): what the soft model holds (its ``log_q``), so
+    that mixtures of soft views are scored without taking logarithms again. ``a`` is
+    normalised to p; +inf where it sums to 0 (a view, or a mixture, that sees nothing)."""
+    p = safe_normalise(a)
+    return jnp.where(nonempty(a), (plogq(p, p) - p * log_q).sum(axis=-1), jnp.inf)
+
+
 def mixture_kl(
     solid_angles: Float[ArrayLike, "*batch views faces"],
     face_areas: Float[ArrayLike, " faces"],

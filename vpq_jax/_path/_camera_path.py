@@ -3,10 +3,16 @@ one through the selected views (or keyframes) and optimises it by gradient; `smo
 smooths a given path while keeping its view quality.
 
 A path is ``frames`` eyes on the viewpoint sphere (or in a shell of distances), looking at
-the bounding sphere's centre. The objective (`_path_objective`, weights `PathWeights`)
+the bounding sphere's centre. The objective (`_objective`, weights `PathWeights`)
 balances the view quality along the path, how much of the object the whole path sees,
 smoothness, even speed, not coming back to places already seen, and (for `smooth_path`)
 closeness to the input. The optimised path is re-scored frame by frame with the exact pass.
+
+Both functions check their shared options into one `PathSettings`, make their initial
+path (a `PathStart`: `camera_path` a tour through views or keyframes, `tour_start`;
+`smooth_path` the input) and hand both to `optimise_path`, whose stages are `normalise`
+(the objective's ranges and arguments), `minimise` (the solver), `exact_scores` (the
+exact pass) and `assemble` (the `CameraPath`).
 """
 
 from __future__ import annotations
@@ -14,17 +20,21 @@ from __future__ import annotations
 import dataclasses
 import time
 from collections.abc import Callable
+from typing import Any
 
 import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
-from jaxtyping import Float, Int
+from jaxtyping import Array, Bool, Float, Int
 
 from .._errors import VPQError, check_int, check_resolution
 from .._geometry._mesh import Mesh, load_mesh
 from .._geometry._viewpoints import check_eye, sphere_points
+from .._measures._registry import PATH_MEASURES
+from .._progress import Report, reporter
 from .._search import _minimise
 from .._search._best_view import KERNEL_MIN_FACES, distance_bounds, model_for
+from .._search._stages import timed
 from .._soft import _kernel_jax
 from .._soft._model import SoftModel
 from . import _objective as po, _terms as pt
@@ -32,7 +42,6 @@ from ._exact import exact_frames
 from ._orient import up_vectors
 from ._tour import great_circle_path, tour_order, unit
 
-PATH_MEASURES = ("kl", "entropy")
 DEFAULT_VIEWS = 6  # views of `select_views` the initial tour goes through
 COVERAGE_FRAMES = 32  # frames whose soft mixture is the coverage term (spread evenly)
 RETURN_ANGLE = np.radians(20.0)  # the returns term's reach, as an angle on the sphere
@@ -45,12 +54,10 @@ SPREAD_FLOOR = 0.25
 # preconditioner's balance between the smoothness and the per-frame terms (a scale, not a
 # fit: 1-10 all converge; it does not change the optimum)
 PER_FRAME_CURVATURE = 4.0  # soft sweep that gives the quality's best value and range
-
-
-def default_solver() -> optx.AbstractMinimiser:
-    """BFGS, with a tighter relative tolerance than the single-view search: a path has
-    hundreds of parameters and its objective a wide range of curvatures."""
-    return optx.BFGS(rtol=1e-4, atol=1e-6)
+# The path's solver is `_minimise.default_solver` with a tighter relative tolerance than
+# the single-view search's 1e-3: a path has hundreds of parameters and its objective a
+# wide range of curvatures
+PATH_RTOL = 1e-4
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -106,7 +113,7 @@ class CameraPath:
     def frames(self) -> int:
         return len(self.eyes)
 
-    def summary(self) -> dict:
+    def to_dict(self) -> dict:
         """JSON-ready record (lists and floats)."""
 
         def lists(d):
@@ -138,11 +145,9 @@ class CameraPath:
             "timings": self.timings,
         }
 
-
-def _check_measure(measure: str) -> str:
-    if measure not in PATH_MEASURES:
-        raise VPQError(f"unknown path measure {measure!r}: use one of {', '.join(PATH_MEASURES)}")
-    return measure
+    def summary(self) -> dict:
+        """`to_dict` (its name before release 0.2)."""
+        return self.to_dict()
 
 
 def _weights(weights) -> pt.PathWeights:
@@ -201,9 +206,7 @@ def _start(dirs: np.ndarray, dist: np.ndarray, lo: float, hi: float) -> np.ndarr
 
 def _normalisers(model: SoftModel, mesh: Mesh, measure: str, mid: float, backend: str):
     eyes = mesh.center + mid * mesh.radius * sphere_points(NORMALISING_VIEWS)
-    sweep = model.sweep(
-        jnp.asarray(eyes, model.center.dtype), names=("entropy", "kl"), backend=backend
-    )
+    sweep = model.sweep(jnp.asarray(eyes, model.center.dtype), names=PATH_MEASURES, backend=backend)
     kl = np.asarray(sweep["kl"], np.float64)
     q = kl if measure == "kl" else -np.asarray(sweep["entropy"], np.float64)
     seen = np.isfinite(kl)  # views that see nothing (KL +inf) do not set the ranges
@@ -212,7 +215,28 @@ def _normalisers(model: SoftModel, mesh: Mesh, measure: str, mid: float, backend
     return float(q.min()), max(float(np.ptp(q)), floor), max(float(np.ptp(kl)), floor)
 
 
-def _options(
+def _check_measure(measure: str) -> str:
+    if measure not in PATH_MEASURES:
+        raise VPQError(f"unknown path measure {measure!r}: use one of {', '.join(PATH_MEASURES)}")
+    return measure
+
+
+@dataclasses.dataclass(frozen=True)
+class PathSettings:
+    """The options `camera_path` and `smooth_path` share, checked (`path_settings`)."""
+
+    measure: str
+    weights: pt.PathWeights
+    solver: optx.AbstractMinimiser
+    max_steps: int
+    coverage_frames: int
+    exact: bool
+    exact_initial: bool
+    resolution: int | str
+    errors: bool
+
+
+def path_settings(
     measure,
     weights,
     solver,
@@ -222,84 +246,101 @@ def _options(
     exact_initial,
     resolution,
     errors,
-    progress,
-) -> dict:
-    """The checked options `camera_path` and `smooth_path` pass on to `_optimise_path`."""
+) -> PathSettings:
+    """The options of `camera_path` and `smooth_path` checked (`VPQError`), with the
+    defaults filled in (the solver: `_minimise.default_solver` at `PATH_RTOL`)."""
     check_int("max_steps", max_steps, 1)
     check_int("coverage_frames", coverage_frames, 1)
     resolution = check_resolution("resolution", resolution, 8)
-    return dict(
+    return PathSettings(
         measure=_check_measure(measure),
         weights=_weights(weights),
-        solver=default_solver() if solver is None else solver,
-        max_steps=max_steps,
+        solver=_minimise.default_solver(rtol=PATH_RTOL) if solver is None else solver,
+        max_steps=int(max_steps),
         coverage_frames=coverage_frames,
         exact=exact,
         exact_initial=exact_initial,
         resolution=resolution,
         errors=bool(errors),
-        note=progress or (lambda stage: None),
     )
 
 
-def _optimise_path(
+@dataclasses.dataclass(frozen=True, eq=False)
+class PathStart:
+    """The path the optimisation starts from (`path_start`).
+
+    Attributes:
+        dirs, dist, eyes: (T, 3) unit directions, (T,) distances in bounding radii and
+            (T, 3) the eyes they make.
+        fixed: (T,) True for frames held fixed (keyframes).
+        key_frames: frame index of each view or keyframe the path goes through.
+        bounds: (min, max) distance in bounding radii.
+        closed: the path loops back to its first frame.
+        anchor: (T, 3) the input path to stay near (`smooth_path`), or None.
+    """
+
+    dirs: Float[np.ndarray, "T 3"]
+    dist: Float[np.ndarray, " T"]
+    eyes: Float[np.ndarray, "T 3"]
+    fixed: Bool[np.ndarray, " T"]
+    key_frames: Int[np.ndarray, " k"]
+    bounds: tuple[float, float]
+    closed: bool
+    anchor: Float[np.ndarray, "T 3"] | None
+
+
+def path_start(
+    mesh: Mesh, dirs, dist, fixed, key_frames, bounds, closed: bool, anchored: bool = False
+) -> PathStart:
+    """The `PathStart` of per-frame directions and distances around ``mesh``; with
+    ``anchored`` (`smooth_path`), the path is also the anchor to stay near."""
+    eyes = mesh.center + mesh.radius * dist[:, None] * dirs
+    anchor = eyes if anchored else None
+    return PathStart(dirs, dist, eyes, fixed, np.asarray(key_frames), bounds, closed, anchor)
+
+
+def _preconditioners(
+    start: PathStart, weights: pt.PathWeights, step: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """`po.preconditioner` for the smoothness term's curvature over that of the per-frame
+    terms (quality: about PER_FRAME_CURVATURE per unit of u; anchor: 2 / step^2)."""
+    frames = len(start.dirs)
+    n = pt.intervals(frames, start.closed)
+    stiff = 2.0 * weights.smooth * n**4 / pt.TWO_PI_4
+    soft = PER_FRAME_CURVATURE * weights.quality + (
+        0.0 if start.anchor is None else 2.0 * weights.anchor / max(step, 1e-9) ** 2
+    )
+    return po.preconditioner(frames, start.closed, stiff / max(soft, 1e-9))
+
+
+def path_problem(
     mesh: Mesh,
     model: SoftModel,
-    *,
-    dirs: np.ndarray,
-    dist: np.ndarray,
-    fixed: np.ndarray,
-    key_frames: np.ndarray,
-    bounds: tuple[float, float],
-    closed: bool,
-    measure: str,
-    weights: pt.PathWeights,
-    anchor: np.ndarray | None,
-    solver,
-    max_steps: int,
-    coverage_frames: int,
-    exact: bool,
-    exact_initial: bool,
-    resolution: int | str,
-    errors: bool,
-    note: Callable[[str], None],
-    timings: dict[str, float],
-    t_start: float,
-) -> CameraPath:
-    lo, hi = bounds
-    mid = 0.5 * (lo + hi)
+    start: PathStart,
+    s: PathSettings,
+    ranges: tuple[float, float, float],
+) -> tuple[po.PathProblem, Array]:
+    """The objective's arguments for ``start`` with the quality's best value and range and
+    the KL's range (``ranges``, `_normalisers`), and the solver's first iterate."""
+    lo, hi = start.bounds
     dtype = model.center.dtype
-    frames = len(dirs)
-    init_eyes = mesh.center + mesh.radius * dist[:, None] * dirs
-    if fixed.all():
-        raise VPQError("every frame is a keyframe: nothing to optimise; use more frames")
-
-    note("normalise")
-    t0 = time.perf_counter()
-    point_faces = model.num_faces - model.n_exact
-    big = point_faces >= KERNEL_MIN_FACES and model._kernel_unusable(jnp.zeros((1, 3))) is None
-    best, spread, kl_spread = _normalisers(model, mesh, measure, mid, "auto" if big else "jax")
-    token = _kernel_jax.register(model) if big else None
-    scale = mid * mesh.radius
+    frames = len(start.dirs)
+    init_eyes = start.eyes
+    scale = 0.5 * (lo + hi) * mesh.radius
     u0 = (init_eyes - mesh.center) / scale
+    closed, anchor = start.closed, start.anchor
     steps0 = np.linalg.norm(np.diff(np.concatenate([u0, u0[:1]]) if closed else u0, axis=0), axis=1)
     step = float(np.median(steps0))
     reach = 2.0 * np.sin(RETURN_ANGLE / 2)
     gap = int(max(3, np.ceil(2.0 * reach / max(step, 1e-9))))
-    w = weights.array()
+    w = s.weights.array()
     if anchor is None:
         w[pt.TERMS.index("anchor")] = 0.0
-    # the smoothness term's curvature over that of the per-frame terms (quality: about
-    # PER_FRAME_CURVATURE per unit of u; anchor: 2 / step^2)
-    n = pt.intervals(frames, closed)
-    stiff = 2.0 * weights.smooth * n**4 / pt.TWO_PI_4
-    soft = PER_FRAME_CURVATURE * weights.quality + (
-        0.0 if anchor is None else 2.0 * weights.anchor / max(step, 1e-9) ** 2
-    )
-    precond, unprecond = po.preconditioner(frames, closed, stiff / max(soft, 1e-9))
+    precond, unprecond = _preconditioners(start, s.weights, step)
+    best, spread, kl_spread = ranges
     prob = po.PathProblem(
         fixed_eyes=jnp.asarray(init_eyes, dtype),
-        fixed=jnp.asarray(fixed),
+        fixed=jnp.asarray(start.fixed),
         precond=jnp.asarray(precond, dtype),
         bounds=jnp.asarray([lo, hi], dtype),
         scale=jnp.asarray(scale, dtype),
@@ -310,65 +351,221 @@ def _optimise_path(
         anchor_u=jnp.asarray(u0 if anchor is None else (anchor - mesh.center) / scale, dtype),
         anchor_scale=jnp.asarray(max(step, 1e-9), dtype),
         weights=jnp.asarray(w, dtype),
-        coverage_index=jnp.asarray(po.coverage_frames(frames, coverage_frames)),
-        sign=1.0 if measure == "kl" else -1.0,
-        measure=measure,
+        coverage_index=jnp.asarray(po.coverage_frames(frames, s.coverage_frames)),
+        sign=1.0 if s.measure == "kl" else -1.0,
+        measure=s.measure,
         closed=closed,
         gap=jnp.asarray(gap),
     )
-    y0 = jnp.asarray(unprecond @ _start(dirs, dist, lo, hi), dtype)
-    terms0, _, _ = po.evaluate(model, y0, prob, token)
-    timings["normalise"] = time.perf_counter() - t0
+    y0 = jnp.asarray(unprecond @ _start(start.dirs, start.dist, lo, hi), dtype)
+    return prob, y0
 
-    note("optimise")
-    t0 = time.perf_counter()
-    y, result, steps = po.optimise(model, y0, prob, solver, int(max_steps), token)
-    terms1, soft, eyes = po.evaluate(model, y, prob, token)
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _Objective:
+    """The objective ready to minimise: its arguments, the first iterate, the host
+    kernel's token (None: the JAX model), and its terms at the start."""
+
+    problem: po.PathProblem
+    y0: Array
+    token: Any
+    terms0: Array
+
+
+def normalise(mesh: Mesh, model: SoftModel, start: PathStart, s: PathSettings) -> _Objective:
+    """The objective's ranges from a soft sweep (`_normalisers`), its arguments, and its
+    terms at the start. Point-form faces are summed by the CPU kernel from
+    `KERNEL_MIN_FACES` of them."""
+    lo, hi = start.bounds
+    mid = 0.5 * (lo + hi)
+    point_faces = model.num_faces - model.n_exact
+    big = point_faces >= KERNEL_MIN_FACES and model._kernel_unusable(jnp.zeros((1, 3))) is None
+    ranges = _normalisers(model, mesh, s.measure, mid, "auto" if big else "jax")
+    token = _kernel_jax.register(model) if big else None
+    prob, y0 = path_problem(mesh, model, start, s, ranges)
+    terms0, _, _ = po.evaluate(model, y0, prob, token)
+    return _Objective(problem=prob, y0=y0, token=token, terms0=terms0)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _Minimum:
+    """Where the solver ended: eyes (keyframes exactly as given), the terms and the soft
+    quality per frame there, optimistix's status and the number of steps."""
+
+    eyes: Float[np.ndarray, "T 3"]
+    terms: Array
+    soft: Array
+    status: str
+    steps: Array
+
+
+def minimise(model: SoftModel, start: PathStart, obj: _Objective, s: PathSettings) -> _Minimum:
+    """The objective minimised from its first iterate with ``s.solver``; `VPQError` if
+    that ends at non-finite eyes."""
+    y, result, steps = po.optimise(model, obj.y0, obj.problem, s.solver, s.max_steps, obj.token)
+    terms, soft, eyes = po.evaluate(model, y, obj.problem, obj.token)
     eyes = np.asarray(eyes, np.float64)
-    eyes[fixed] = init_eyes[fixed]  # keyframes exactly as given, not rounded by float32
-    timings["optimise"] = time.perf_counter() - t0
+    eyes[start.fixed] = start.eyes[start.fixed]  # keyframes exactly as given, not rounded
     status = _minimise.status_names(result)[0]
     if not np.all(np.isfinite(eyes)):
         raise VPQError(f"the path optimisation failed ({status}): non-finite eyes")
+    return _Minimum(eyes=eyes, terms=terms, soft=soft, status=status, steps=steps)
 
-    targets = np.repeat(mesh.center[None], frames, axis=0)
-    up = up_vectors(eyes, targets, closed)
-    ex = ex0 = None
-    if exact:
-        note("exact")
-        t0 = time.perf_counter()
-        ex = exact_frames(mesh, eyes, up, resolution=resolution, errors=errors)
-        if exact_initial:
-            up0 = up_vectors(init_eyes, targets, closed)
-            ex0 = exact_frames(mesh, init_eyes, up0, resolution=resolution, errors=errors)
-        timings["exact"] = time.perf_counter() - t0
-    names = pt.TERMS
+
+def _targets(mesh: Mesh, frames: int) -> Float[np.ndarray, "T 3"]:
+    """Every frame looks at the bounding sphere's centre."""
+    return np.repeat(mesh.center[None], frames, axis=0)
+
+
+def exact_scores(
+    mesh: Mesh, eyes: np.ndarray, up: np.ndarray, start: PathStart, s: PathSettings
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray] | None]:
+    """The exact measures of every frame of the path ``eyes`` (up vectors ``up``) and, with
+    ``s.exact_initial``, of the start's (each with its "coverage")."""
+    ex = exact_frames(mesh, eyes, up, resolution=s.resolution, errors=s.errors)
+    ex0 = None
+    if s.exact_initial:
+        up0 = up_vectors(start.eyes, _targets(mesh, len(eyes)), start.closed)
+        ex0 = exact_frames(mesh, start.eyes, up0, resolution=s.resolution, errors=s.errors)
+    return ex, ex0
+
+
+def assemble(
+    mesh: Mesh,
+    start: PathStart,
+    s: PathSettings,
+    obj: _Objective,
+    end: _Minimum,
+    up: np.ndarray,
+    exact: tuple[dict | None, dict | None],
+    t_start: float,
+    timings: dict[str, float],
+) -> CameraPath:
+    """The `CameraPath` of the stages' outputs."""
+    ex, ex0 = exact
 
     def as_dict(t):
-        return {n: float(v) for n, v in zip(names, np.asarray(t), strict=True)}
+        return {n: float(v) for n, v in zip(pt.TERMS, np.asarray(t), strict=True)}
 
     coverage = None if ex is None else ex.pop("coverage")
     return CameraPath(
-        eyes=eyes,
-        targets=targets,
+        eyes=end.eyes,
+        targets=_targets(mesh, len(end.eyes)),
         up=up,
-        closed=closed,
-        measure=measure,
-        soft=np.asarray(soft, np.float64) * (1.0 if measure == "kl" else -1.0),
+        closed=start.closed,
+        measure=s.measure,
+        soft=np.asarray(end.soft, np.float64) * (1.0 if s.measure == "kl" else -1.0),
         exact=ex,
         coverage=coverage,
-        initial_eyes=init_eyes,
+        initial_eyes=start.eyes,
         initial_exact=ex0,
-        key_frames=np.asarray(key_frames, int),
-        fixed=fixed.copy(),
-        terms=as_dict(terms1),
-        initial_terms=as_dict(terms0),
-        weights=weights,
-        status=status,
-        iterations=int(steps),
+        key_frames=np.asarray(start.key_frames, int),
+        fixed=start.fixed.copy(),
+        terms=as_dict(end.terms),
+        initial_terms=as_dict(obj.terms0),
+        weights=s.weights,
+        status=end.status,
+        iterations=int(end.steps),
         seconds=time.perf_counter() - t_start,
         timings=timings,
     )
+
+
+def optimise_path(
+    mesh: Mesh,
+    model: SoftModel,
+    start: PathStart,
+    s: PathSettings,
+    report: Report,
+    t_start: float,
+    timings: dict[str, float],
+) -> CameraPath:
+    """The path optimised from ``start`` and re-scored: the stages `normalise`,
+    `minimise`, `exact_scores` (with ``s.exact``) and `assemble`. ``timings``: the
+    earlier stages' seconds (build, select), which the result's timings begin with."""
+    if start.fixed.all():
+        raise VPQError("every frame is a keyframe: nothing to optimise; use more frames")
+    timings = dict(timings)
+    report("normalise", 0, 0)
+    obj, timings["normalise"] = timed(normalise, mesh, model, start, s)
+    report("optimise", 0, 0)
+    end, timings["optimise"] = timed(minimise, model, start, obj, s)
+    up = up_vectors(end.eyes, _targets(mesh, len(end.eyes)), start.closed)
+    exact = None, None
+    if s.exact:
+        report("exact", 0, 0)
+        exact, timings["exact"] = timed(exact_scores, mesh, end.eyes, up, start, s)
+    return assemble(mesh, start, s, obj, end, up, exact, t_start, timings)
+
+
+def check_keys(mesh: Mesh, views, keyframes, frames: int) -> tuple[np.ndarray | None, ...]:
+    """`camera_path`'s keyframes and view eyes, checked (`VPQError`; `CameraError` for an
+    eye inside the bounding sphere): (keyframes or None, view eyes or None, None when
+    ``views`` is a count or a `Selection`)."""
+    kf = None if keyframes is None else _eyes(mesh, keyframes, "keyframes")
+    if kf is not None and len(np.unique(kf, axis=0)) < 2:
+        where = "the only keyframe is" if len(kf) == 1 else f"all {len(kf)} keyframes are"
+        raise VPQError(f"a path needs at least 2 distinct keyframes; {where} at {kf[0].tolist()}")
+    if kf is not None and len(kf) >= frames:
+        raise VPQError(f"frames ({frames}) must exceed the number of keyframes ({len(kf)})")
+    view_eyes = None
+    if (
+        views is not None
+        and not isinstance(views, (int, np.integer))
+        and not hasattr(views, "eyes")
+    ):
+        view_eyes = _eyes(mesh, views, "views")
+    return kf, view_eyes
+
+
+def selected_eyes(
+    mesh: Mesh, model: SoftModel, views, distance: float, resolution: int | str
+) -> Float[np.ndarray, "k 3"]:
+    """The eyes of ``views`` when it is a `Selection`, else of `DEFAULT_VIEWS` (None) or
+    ``views`` views selected now (`select_views` with ``model`` at ``distance``)."""
+    from .._search._select import select_views
+
+    if hasattr(views, "eyes"):
+        return np.asarray(views.eyes, np.float64)
+    n = DEFAULT_VIEWS if views is None else views
+    sel = select_views(
+        mesh,
+        n=check_int("views", n, 2),
+        model=model,
+        distance=distance,
+        resolution=resolution,
+        errors=False,  # only its eyes are used
+    )
+    return np.asarray(sel.eyes, np.float64)
+
+
+def tour_start(
+    mesh: Mesh,
+    keys: np.ndarray,
+    frames: int,
+    closed: bool,
+    bounds: tuple[float, float],
+    keyframes: bool,
+) -> PathStart:
+    """The initial path along great circles through the eyes ``keys`` at an even speed:
+    in their order and held fixed when they are ``keyframes``, else (views) in a short
+    tour order at the middle of the distance range."""
+    mid = 0.5 * (bounds[0] + bounds[1])
+    if keyframes:
+        key_dirs = unit(keys - mesh.center)
+        key_dist = np.linalg.norm(keys - mesh.center, axis=1) / mesh.radius
+    else:
+        if len(keys) < 2:
+            raise VPQError("a path needs at least 2 views")
+        if len(keys) >= frames:
+            raise VPQError(f"frames ({frames}) must exceed the number of views ({len(keys)})")
+        key_dirs = unit(keys - mesh.center)[tour_order(unit(keys - mesh.center), closed)]
+        key_dist = np.full(len(key_dirs), mid)
+    dirs, dist, key_frames = great_circle_path(key_dirs, frames, closed, key_dist)
+    fixed = np.zeros(frames, bool)
+    if keyframes:
+        fixed[key_frames] = True
+    return path_start(mesh, dirs, dist, fixed, key_frames, bounds, closed)
 
 
 def camera_path(
@@ -389,7 +586,7 @@ def camera_path(
     exact_initial: bool = False,
     resolution: int | str = "auto",
     errors: bool = True,
-    progress: Callable[[str], None] | None = None,
+    progress: bool | Callable | None = None,
 ) -> CameraPath:
     """An exploration path around ``mesh``, optimised by gradient.
 
@@ -411,14 +608,18 @@ def camera_path(
             (min, max) shell in bounding radii within which eyes may move.
         weights: `PathWeights` (or a dict of some of its fields).
         model, solver, max_steps: soft model (default: `vpq_jax._search._best_view.build_model`),
-            optimistix minimiser (BFGS by default) and its step limit.
+            optimistix minimiser (BFGS by default, relative tolerance `PATH_RTOL`) and its
+            step limit.
         coverage_frames: how many frames, spread evenly, form the coverage term's mixture.
         exact, exact_initial: re-score the optimised (and the initial) path exactly.
         resolution: the exact pass's: ``"auto"`` (converged values) or an item buffer of
             that many pixels a side.
         errors: estimate each exact value's error (for an item buffer this computes the
             converged views too).
-        progress: called with a stage name as each starts.
+        progress: `vpq_jax._progress.reporter`'s: ``progress(stage, 0, 0)`` as each stage
+            ("build", "select", "normalise", "optimise", "exact") starts, or True for
+            stderr (a callable of one argument gets the stage name, as in earlier
+            releases).
 
     Raises:
         VPQError: bad counts, measure, weights or distances; `CameraError` for a keyframe
@@ -426,89 +627,26 @@ def camera_path(
     """
     t_start = time.perf_counter()
     frames = check_int("frames", frames, 3)
-    opts = _options(
-        measure,
-        weights,
-        solver,
-        max_steps,
-        coverage_frames,
-        exact,
-        exact_initial,
-        resolution,
+    s = path_settings(
+        measure, weights, solver, max_steps, coverage_frames, exact, exact_initial, resolution,
         errors,
-        progress,
-    )
+    )  # fmt: skip
+    report = reporter(progress)
     if views is not None and keyframes is not None:
         raise VPQError("give views or keyframes, not both")
     mesh = load_mesh(mesh)
-    kf = None if keyframes is None else _eyes(mesh, keyframes, "keyframes")
-    if kf is not None and len(np.unique(kf, axis=0)) < 2:
-        where = "the only keyframe is" if len(kf) == 1 else f"all {len(kf)} keyframes are"
-        raise VPQError(f"a path needs at least 2 distinct keyframes; {where} at {kf[0].tolist()}")
-    if kf is not None and len(kf) >= frames:
-        raise VPQError(f"frames ({frames}) must exceed the number of keyframes ({len(kf)})")
-    view_eyes = None
-    if (
-        views is not None
-        and not isinstance(views, (int, np.integer))
-        and not hasattr(views, "eyes")
-    ):
-        view_eyes = _eyes(mesh, views, "views")
+    kf, view_eyes = check_keys(mesh, views, keyframes, frames)
     lo, hi = _shell(mesh, distance, kf, "keyframes")
-    note = opts["note"]
     timings: dict[str, float] = {}
-    t0 = time.perf_counter()
-    model = model_for(mesh, model, 0.5 * (lo + hi), note)
-    timings["build"] = time.perf_counter() - t0
-
-    if kf is not None:
-        key_dirs = unit(kf - mesh.center)
-        key_dist = np.linalg.norm(kf - mesh.center, axis=1) / mesh.radius
-    else:
-        if view_eyes is None:
-            from .._search._select import select_views
-
-            note("select")
-            t0 = time.perf_counter()
-            n = DEFAULT_VIEWS if views is None else views
-            sel = (
-                views
-                if hasattr(views, "eyes")
-                else select_views(
-                    mesh,
-                    n=check_int("views", n, 2),
-                    model=model,
-                    distance=0.5 * (lo + hi),
-                    resolution=resolution,
-                    errors=False,  # only its eyes are used
-                )
-            )
-            view_eyes = np.asarray(sel.eyes, np.float64)
-            timings["select"] = time.perf_counter() - t0
-        if len(view_eyes) < 2:
-            raise VPQError("a path needs at least 2 views")
-        if len(view_eyes) >= frames:
-            raise VPQError(f"frames ({frames}) must exceed the number of views ({len(view_eyes)})")
-        key_dirs = unit(view_eyes - mesh.center)[tour_order(unit(view_eyes - mesh.center), closed)]
-        key_dist = np.full(len(key_dirs), 0.5 * (lo + hi))
-    dirs, dist, keys = great_circle_path(key_dirs, frames, closed, key_dist)
-    fixed = np.zeros(frames, bool)
-    if kf is not None:
-        fixed[keys] = True
-    return _optimise_path(
-        mesh,
-        model,
-        dirs=dirs,
-        dist=dist,
-        fixed=fixed,
-        key_frames=keys,
-        bounds=(lo, hi),
-        closed=closed,
-        anchor=None,
-        timings=timings,
-        t_start=t_start,
-        **opts,
-    )
+    model, timings["build"] = timed(model_for, mesh, model, 0.5 * (lo + hi), report)
+    keys = kf if kf is not None else view_eyes
+    if keys is None:
+        report("select", 0, 0)
+        keys, timings["select"] = timed(
+            selected_eyes, mesh, model, views, 0.5 * (lo + hi), s.resolution
+        )
+    start = tour_start(mesh, keys, frames, closed, (lo, hi), keyframes=kf is not None)
+    return optimise_path(mesh, model, start, s, report, t_start, timings)
 
 
 def smooth_path(
@@ -527,49 +665,27 @@ def smooth_path(
     exact_initial: bool = False,
     resolution: int | str = "auto",
     errors: bool = True,
-    progress: Callable[[str], None] | None = None,
+    progress: bool | Callable | None = None,
 ) -> CameraPath:
     """Smooth a given (recorded, jittery) path ``eyes`` (T, 3) while keeping its view
     quality: the objective of `camera_path` plus the ``anchor`` term (distance from the
     input), started from the input. ``distance`` defaults to the shell spanned by the
     input's distances. Other arguments as in `camera_path`."""
     t_start = time.perf_counter()
-    opts = _options(
-        measure,
-        weights,
-        solver,
-        max_steps,
-        coverage_frames,
-        exact,
-        exact_initial,
-        resolution,
+    s = path_settings(
+        measure, weights, solver, max_steps, coverage_frames, exact, exact_initial, resolution,
         errors,
-        progress,
-    )
+    )  # fmt: skip
+    report = reporter(progress)
     mesh = load_mesh(mesh)
     e = _eyes(mesh, eyes, "eyes")
     if len(e) < 3:
         raise VPQError(f"a path needs at least 3 frames, got {len(e)}")
     lo, hi = _shell(mesh, distance, e if distance is None else None, "eyes")
     timings: dict[str, float] = {}
-    t0 = time.perf_counter()
-    model = model_for(mesh, model, 0.5 * (lo + hi), opts["note"])
-    timings["build"] = time.perf_counter() - t0
+    model, timings["build"] = timed(model_for, mesh, model, 0.5 * (lo + hi), report)
     rel = e - mesh.center
     dist = np.clip(np.linalg.norm(rel, axis=1) / mesh.radius, lo, hi)
-    dirs = unit(rel)
-    start = mesh.center + mesh.radius * dist[:, None] * dirs
-    return _optimise_path(
-        mesh,
-        model,
-        dirs=dirs,
-        dist=dist,
-        fixed=np.zeros(len(e), bool),
-        key_frames=np.zeros(0, int),
-        bounds=(lo, hi),
-        closed=closed,
-        anchor=start,
-        timings=timings,
-        t_start=t_start,
-        **opts,
-    )
+    fixed, keys = np.zeros(len(e), bool), np.zeros(0, int)
+    start = path_start(mesh, unit(rel), dist, fixed, keys, (lo, hi), closed, anchored=True)
+    return optimise_path(mesh, model, start, s, report, t_start, timings)

@@ -7,7 +7,7 @@ P = (I + c D^T D)^(-1/2) and D takes second differences along the path: the smoo
 term makes the objective's Hessian span many orders of magnitude (its stiffest modes
 zig-zag from frame to frame), and in z it is near the identity, where a quasi-Newton
 method starts. P is a fixed change of variables, so it does not move the optimum.
-The objective is the weighted sum of the terms of `_path_terms` plus two that need the
+The objective is the weighted sum of the terms of `_terms` plus two that need the
 model: the mean soft measure per frame and the mixture KL of (a subset of) the frames.
 Gradients by reverse mode (there are 3-4 parameters per frame).
 """
@@ -21,8 +21,9 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Float
 
+from .._measures._registry import PATH_MEASURES
 from .._search import _minimise
-from .._search._select import _kl_q, _p
+from .._search._select import kl_to_q, soft_distribution
 from .._soft._model import SoftModel, finite_kl
 from . import _terms as terms
 
@@ -59,7 +60,7 @@ def frame_eyes(model: SoftModel, z: Float[Array, "T p"], prob: PathProblem) -> A
 
 def frame_quality(model: SoftModel, eyes: Array, prob: PathProblem, token) -> Array:
     """Soft quality value per frame, lower is better (KL, or minus the entropy)."""
-    names = ("entropy", "kl")
+    names = PATH_MEASURES
     if token is None:
         vals = jax.vmap(lambda e: model.measures(e, names))(eyes)
     else:
@@ -76,8 +77,8 @@ def term_values(model: SoftModel, y: Array, prob: PathProblem, token) -> Float[A
     quality = finite_kl(frame_quality(model, eyes, prob, token)).mean()
     quality = (quality - prob.best) / prob.spread
     sub = eyes[prob.coverage_index]
-    mix = jax.lax.map(lambda e: _p(model, e), sub, batch_size=8).mean(axis=0)
-    coverage = finite_kl(_kl_q(model, mix)) / prob.kl_spread
+    mix = jax.lax.map(lambda e: soft_distribution(model, e), sub, batch_size=8).mean(axis=0)
+    coverage = finite_kl(kl_to_q(model, mix)) / prob.kl_spread
     return jnp.stack(
         [
             quality,

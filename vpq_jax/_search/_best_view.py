@@ -17,6 +17,12 @@ re-scoring of the best candidates.
    a view that sees nothing never wins (`_sweep.ranking`). So the answer is never worse, in
    the exact measure and beyond the error bars, than the best coarse sample, and a gradient
    end point that truly beats that sample is kept.
+
+`best_view` runs these as stages, each a function of the previous ones' outputs:
+`check_search` (arguments), `plan_search` (the program and its arguments, `_Plan`),
+`coarse_starts` (step 1), `optimise` (2), `rescore_ends` (3) and `assemble` (the
+`BestView`); `exact_calls` and `compile_calls` are what the background threads
+(`_stages.Background`) prepare meanwhile.
 """
 
 from __future__ import annotations
@@ -25,25 +31,35 @@ import dataclasses
 import functools
 import time
 from collections.abc import Callable
+from typing import Any
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
-from jaxtyping import Float, Int
+from jaxtyping import Array, Float, Int
 
 from .._errors import EmptyViewError, VPQError, check_int, check_resolution
-from .._exact._sweep import MAXIMISE, best_index, compile_scores, kl_error, view_measures
+from .._exact._sweep import best_index, compile_scores, kl_error, view_measures
 from .._exact._view import ExactView, exact_view, renderer
 from .._geometry._mesh import Mesh, load_mesh
 from .._geometry._viewpoints import DEFAULT_DISTANCE_FACTOR, sphere_points
 from .._measures._formulas import kl
+from .._measures._registry import (
+    MAXIMISE,
+    PIXEL_MEASURES,
+    SEARCH_MEASURES,
+    SOLID_ANGLE_MEASURES,
+    goal_sign,
+)
+from .._progress import Report, reporter
 from .._soft import _kernel_jax
 from .._soft._model import DEFAULT_POINTS, SoftModel, finish, pixel_scale
 from . import _minimise, _vmi
+from ._stages import Background, timed
 
-MEASURES = ("kl", "entropy", "entropy_background", "heuristic", "vmi")
+MEASURES = SEARCH_MEASURES  # `best_view`'s measures (the registry's searchable ones)
 # Occlusion rays (sample views x surface points) of the model `best_view` and
 # `select_views` build when none is given: a third of `SoftModel.build`'s default, since the
 # search only has to land near the optimum (the exact pass picks among the candidates).
@@ -113,8 +129,8 @@ class BestView:
     seconds: float
     timings: dict[str, float]
 
-    def summary(self) -> dict:
-        """JSON-ready summary (no per-step trace)."""
+    def to_dict(self) -> dict:
+        """JSON-ready record (no per-step trace)."""
         return {
             "measure": self.measure,
             "maximise": self.maximise,
@@ -147,6 +163,10 @@ class BestView:
             "seconds": self.seconds,
             "timings": self.timings,
         }
+
+    def summary(self) -> dict:
+        """`to_dict` (its name before release 0.2)."""
+        return self.to_dict()
 
 
 def check_measure(measure: str) -> str:
@@ -189,11 +209,11 @@ def build_model(mesh: Mesh, distance: float = DEFAULT_DISTANCE_FACTOR) -> SoftMo
     return SoftModel.build(mesh, samples=_search_samples(mesh), distance_factor=distance)
 
 
-def model_for(mesh: Mesh, model: SoftModel | None, distance: float, note) -> SoftModel:
+def model_for(mesh: Mesh, model: SoftModel | None, distance: float, report: Report) -> SoftModel:
     """``model``, checked to be one of ``mesh``; or, if None, the default `build_model`
-    (``note("build")`` first)."""
+    (the stage "build" reported first: ``report("build", 0, 0)``)."""
     if model is None:
-        note("build")
+        report("build", 0, 0)
         return build_model(mesh, distance)
     if model.num_faces != mesh.num_faces:
         raise VPQError(f"model has {model.num_faces} faces but the mesh has {mesh.num_faces}")
@@ -210,7 +230,7 @@ def search_model(model: SoftModel, measure: str, distance: float) -> tuple[SoftM
 # The search optimises c . (soft measures NAMES) with a coefficient vector c that is an
 # array, so that one compiled program serves kl, entropy, entropy with background and VMI
 # (and both signs); only the heuristic, which needs a per-face exponential, has its own.
-_GROUPS = (("entropy", "entropy_background", "kl"), ("heuristic",))
+_GROUPS = (SOLID_ANGLE_MEASURES, PIXEL_MEASURES)
 
 
 def _program(name: str, sign: float) -> tuple[tuple[str, ...], np.ndarray]:
@@ -271,57 +291,6 @@ def _search_host(
     traces = _minimise.minimise_many(fn, solver, y0s, args, max_steps, pass_active=True)
     eyes = jax.vmap(lambda p: _minimise.eye(p, center, radius, bounds))
     return traces, eyes(traces.y), jax.vmap(eyes)(traces.path)
-
-
-class _Background:
-    """A context that makes calls one after another in a thread; `wait(i)` waits for the
-    i-th. Errors are left to the same calls in the foreground (which then compile again
-    and raise).
-
-    Python's cyclic garbage collector is paused inside the context: JAX registers a
-    callback on every collection (`xla_client._xla.collect_garbage`) that waits while XLA
-    compiles, so any allocation-heavy work in the foreground (importing numba, numpy) sat
-    idle until the background compilation ended (seen: 1.6 s). Reference counting still
-    frees memory meanwhile; the collector is back on at the end (and collects then)."""
-
-    def __init__(self, calls: list[Callable[[], object]]):
-        self._calls = calls
-
-    def __enter__(self) -> _Background:
-        import gc
-        import threading
-
-        self._gc = gc.isenabled()
-        gc.disable()
-        self._done = [threading.Event() for _ in self._calls]
-        # JAX's configuration contexts are per thread: compile under the caller's x64
-        # setting (`vpq batch` turns it off inside a process that may have it on), or the
-        # foreground would not find the programs and compile its own
-        x64 = bool(jax.config.jax_enable_x64)
-
-        def run():
-            with jax.enable_x64(x64):
-                for call, done in zip(self._calls, self._done, strict=True):
-                    try:
-                        call()
-                    except Exception:  # noqa: BLE001, S110
-                        pass  # the same call in the foreground reports it
-                    done.set()
-
-        threading.Thread(target=run, name="vpq-compile", daemon=True).start()
-        return self
-
-    def wait(self, i: int) -> None:
-        if i < len(self._done):
-            self._done[i].wait()
-
-    def __exit__(self, *exc) -> None:
-        import gc
-
-        for done in self._done:
-            done.wait()
-        if self._gc:
-            gc.enable()
 
 
 def soft_values(model: SoftModel, eyes: np.ndarray, name: str, pad: np.ndarray) -> np.ndarray:
@@ -393,6 +362,249 @@ def choose(
     return int(idx[best_index(np.asarray(soft_values, np.float64)[idx], maximise)])
 
 
+def check_search(
+    measure: str, starts: int, coarse: int, rescore: int, max_steps: int, resolution, distance
+) -> tuple[int | str, tuple[float, float]]:
+    """`best_view`'s arguments checked before any work (`VPQError` naming the argument):
+    the exact pass's resolution and the (min, max) distance in bounding radii."""
+    check_measure(measure)
+    for name, v, low in (
+        ("starts", starts, 1),
+        ("coarse", coarse, 1),
+        ("rescore", rescore, 1),
+        ("max_steps", max_steps, 1),
+    ):
+        check_int(name, v, low)
+    resolution = check_resolution("resolution", resolution, 8)
+    if starts > coarse:
+        raise VPQError(f"starts ({starts}) cannot exceed the coarse sweep's {coarse} views")
+    return resolution, distance_bounds(distance)
+
+
+def exact_calls(mesh: Mesh) -> list[Callable[[], object]]:
+    """The exact pass's score programs, scene and geometry (crossing curves, coinciding
+    faces), to prepare in a thread from the start: the model is built and searched
+    meanwhile, and the re-scoring finds them ready."""
+    return [lambda: compile_scores(mesh), lambda: renderer(mesh).geometry()]
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _Plan:
+    """What the gradient search runs: the model and soft measure it optimises (VMI: the KL
+    of `_vmi.soft_model`), the program's coefficients and arguments, and where the sums
+    over faces are computed (``host``: `_search_host`; else `_search`)."""
+
+    model: SoftModel
+    measure: str  # the measure asked for
+    name: str  # the soft measure optimised
+    names: tuple[str, ...]  # the program's soft measures (`_program`)
+    sign: float  # `goal_sign(measure)`: minimise sign * value
+    coef: Array
+    bounds: Array  # (min, max) distance in bounding radii
+    mid: float  # the middle of the distance range: the coarse sweep's and the VMI's
+    free: bool  # the distance is optimised too (y in R^4)
+    host: bool
+    token: Any  # `_kernel_jax.register_model`'s, when ``host``
+    resolution: Array  # the model's (an array: no part of the program)
+    solver: optx.AbstractMinimiser
+    max_steps: int
+
+
+def plan_search(
+    model: SoftModel, measure: str, lo: float, hi: float, solver, max_steps: int
+) -> _Plan:
+    """The search of ``measure`` on ``model`` between ``lo`` and ``hi`` radii (`_Plan`)."""
+    mid = 0.5 * (lo + hi)
+    smodel, name = search_model(model, measure, mid)
+    dtype = model.center.dtype
+    sign = goal_sign(measure)
+    names, coef = _program(name, sign)
+    host = smodel._kernel_unusable(jnp.zeros((1, 3))) is None and "heuristic" not in names
+    token = _kernel_jax.register_model(smodel) if host else None
+    return _Plan(
+        model=smodel,
+        measure=measure,
+        name=name,
+        names=names,
+        sign=sign,
+        coef=jnp.asarray(coef, dtype),
+        bounds=jnp.asarray([lo, hi], dtype),
+        mid=mid,
+        free=hi > lo,
+        host=host,
+        token=token,
+        resolution=jnp.asarray(float(smodel.resolution), dtype),
+        solver=solver,
+        max_steps=int(max_steps),
+    )
+
+
+def _host_args(plan: _Plan, y0s: Array) -> tuple:
+    m = plan.model
+    return (m.center, m.radius, y0s, plan.bounds, plan.coef, plan.token, plan.resolution,
+            plan.solver, plan.names, plan.max_steps)  # fmt: skip
+
+
+def compile_calls(plan: _Plan, starts: int) -> list[Callable[[], object]]:
+    """The host search's program, to compile while the coarse sweep runs (XLA compiles
+    without the GIL; the sweep is numba's): the search then finds it compiled."""
+    if not plan.host:
+        return []
+    y0s = jnp.zeros((int(starts), 4 if plan.free else 3), plan.coef.dtype)
+    args = _host_args(plan, y0s)
+    return [lambda: _search_host.lower(*args).compile()]
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _Starts:
+    """The coarse soft sweep and the starts picked from it."""
+
+    dirs: Float[np.ndarray, "coarse 3"]
+    eyes: Float[np.ndarray, "coarse 3"]
+    values: Float[np.ndarray, " coarse"]
+    picked: Int[np.ndarray, " starts"]
+
+
+def coarse_starts(
+    mesh: Mesh, plan: _Plan, coarse: int, starts: int, separation: float | None
+) -> _Starts:
+    """The ``starts`` best of ``coarse`` Fibonacci views (soft), at least ``separation``
+    apart (default: twice the coarse spacing)."""
+    dirs = sphere_points(int(coarse))
+    eyes = mesh.center + plan.mid * mesh.radius * dirs
+    values = np.asarray(plan.model.sweep(eyes, names=(plan.name,))[plan.name])
+    sep = 2.0 * np.sqrt(4.0 * np.pi / coarse) if separation is None else float(separation)
+    picked = pick_separated(dirs, plan.sign * values, int(starts), sep)
+    return _Starts(dirs=dirs, eyes=eyes, values=values, picked=picked)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _Ends:
+    """Where the starts ended: the optimiser's trace, end eyes, paths and soft values."""
+
+    traces: _minimise.Trace
+    eyes: Float[np.ndarray, "starts 3"]
+    paths: Array
+    values: Float[np.ndarray, " starts"]
+
+
+def optimise(plan: _Plan, begin: _Starts, compiling: Background) -> _Ends:
+    """All starts optimised together, and their end points' soft values."""
+    s0 = 0.0  # the middle of the distance range
+    y0s = _minimise.initial(jnp.asarray(begin.dirs[begin.picked], plan.coef.dtype), plan.free, s0)
+    if plan.host:
+        compiling.wait(0)
+        traces, ends, paths = _search_host(*_host_args(plan, y0s))
+    else:
+        traces, ends, paths = _search(
+            plan.model, y0s, plan.bounds, plan.coef, plan.solver, plan.names, plan.max_steps
+        )
+    ends = np.asarray(ends, np.float64)
+    values = soft_values(plan.model, ends, plan.name, begin.eyes)
+    return _Ends(traces=traces, eyes=ends, paths=paths, values=values)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _Candidates:
+    """The exactly re-scored candidates and the one `choose` picked (``win``)."""
+
+    eyes: Float[np.ndarray, "n 3"]
+    values: Float[np.ndarray, " n"]
+    errors: Float[np.ndarray, " n"]
+    soft: Float[np.ndarray, " n"]
+    exact: list[dict[str, float]]  # every exact measure of each (`exact_value`)
+    views: list[ExactView]
+    win: int
+
+
+def rescore_ends(
+    mesh: Mesh,
+    plan: _Plan,
+    begin: _Starts,
+    ends: _Ends,
+    rescore: int,
+    resolution: int | str,
+    exact_ready: Background,
+) -> _Candidates:
+    """The ``rescore`` best distinct finite end points and the best coarse sample, scored
+    with the exact pass (once ``exact_ready`` has prepared it); `choose` picks the answer.
+    `EmptyViewError` if none of them sees the mesh."""
+    ok = np.isfinite(ends.values) & np.all(np.isfinite(ends.eyes), axis=1)
+    end_dirs = ends.eyes - mesh.center
+    end_dirs /= np.linalg.norm(end_dirs, axis=1, keepdims=True)
+    score = np.where(ok, plan.sign * ends.values, np.inf)
+    best = pick_separated(end_dirs, score, int(rescore), np.radians(0.5))
+    best = best[ok[best]]
+    eyes = np.concatenate([ends.eyes[best], begin.eyes[begin.picked[:1]]])
+    exact_ready.wait_all()
+    scored = []
+    for e in eyes:
+        view = exact_view(mesh, e, resolution=resolution)
+        scored.append((*exact_value(mesh, view, plan.measure, plan.mid, resolution), view))
+    values = np.array([s[0] for s in scored])
+    errors = np.array([s[1] for s in scored])
+    empty = np.array([s[2]["visible_faces"] == 0 for s in scored])
+    if empty.all():
+        raise EmptyViewError(
+            f"none of the {len(eyes)} candidate views sees the mesh (a flat mesh seen "
+            "edge-on from every start?); use a larger coarse sweep"
+        )
+    soft = np.concatenate([ends.values[best], begin.values[begin.picked[:1]]])
+    win = choose(values, errors, soft, MAXIMISE[plan.measure], empty)
+    return _Candidates(
+        eyes=eyes,
+        values=values,
+        errors=errors,
+        soft=soft,
+        exact=[s[2] for s in scored],
+        views=[s[3] for s in scored],
+        win=win,
+    )
+
+
+def assemble(
+    mesh: Mesh,
+    plan: _Plan,
+    begin: _Starts,
+    ends: _Ends,
+    cands: _Candidates,
+    seconds: float,
+    timings: dict[str, float],
+) -> BestView:
+    """The `BestView` of the stages' outputs."""
+    win = cands.win
+    eye = cands.eyes[win]
+    rel = eye - mesh.center
+    dist = float(np.linalg.norm(rel))
+    return BestView(
+        eye=eye,
+        direction=rel / dist,
+        distance=dist / mesh.radius,
+        value=float(cands.soft[win]),
+        exact_value=float(cands.values[win]),
+        exact_error=float(cands.errors[win]),
+        exact=cands.exact[win],
+        measure=plan.measure,
+        maximise=MAXIMISE[plan.measure],
+        start_eyes=begin.eyes[begin.picked],
+        start_values=begin.values[begin.picked],
+        final_eyes=ends.eyes,
+        final_values=ends.values,
+        statuses=_minimise.status_names(ends.traces.result),
+        iterations=np.asarray(ends.traces.steps),
+        trace=np.asarray(ends.paths, np.float64),
+        candidate_eyes=cands.eyes,
+        candidate_values=cands.values,
+        candidate_errors=cands.errors,
+        candidate_soft_values=cands.soft,
+        coarse_eyes=begin.eyes,
+        coarse_values=begin.values,
+        view=cands.views[win],
+        seconds=seconds,
+        timings=timings,
+    )
+
+
 def best_view(
     mesh,
     measure: str = "kl",
@@ -406,7 +618,7 @@ def best_view(
     rescore: int = 4,
     max_steps: int = 100,
     resolution: int | str = "auto",
-    progress: Callable[[str], None] | None = None,
+    progress: bool | Callable | None = None,
 ) -> BestView:
     """Best viewpoint of ``mesh`` for ``measure`` by multi-start gradient search.
 
@@ -428,7 +640,9 @@ def best_view(
         max_steps: solver steps per start.
         resolution: the exact pass's: ``"auto"`` (converged values; the heuristic and
             ``view`` from a 512x512 image) or an item buffer of that many pixels a side.
-        progress: called with the name of each stage as it starts.
+        progress: `vpq_jax._progress.reporter`'s: ``progress(stage, 0, 0)`` as each stage
+            ("build", "starts", "optimise", "rescore") starts, or True for stderr (a
+            callable of one argument gets the stage name, as in earlier releases).
 
     Raises:
         VPQError: unknown measure, bad counts, resolution or distances; `MeshError` for
@@ -437,131 +651,26 @@ def best_view(
             coarse sweep lies in its plane).
     """
     t_start = time.perf_counter()
-    check_measure(measure)
-    for name, v, low in (
-        ("starts", starts, 1),
-        ("coarse", coarse, 1),
-        ("rescore", rescore, 1),
-        ("max_steps", max_steps, 1),
-    ):
-        check_int(name, v, low)
-    resolution = check_resolution("resolution", resolution, 8)
-    if starts > coarse:
-        raise VPQError(f"starts ({starts}) cannot exceed the coarse sweep's {coarse} views")
-    lo, hi = distance_bounds(distance)
+    resolution, (lo, hi) = check_search(
+        measure, starts, coarse, rescore, max_steps, resolution, distance
+    )
     mesh = load_mesh(mesh)
     solver = _minimise.default_solver() if solver is None else solver
-    note = progress or (lambda stage: None)
+    report = reporter(progress)
     timings: dict[str, float] = {}
-
-    mid = 0.5 * (lo + hi)
-    # the exact pass's score programs, scene and geometry (crossing curves, coinciding
-    # faces), prepared in a thread from the start: the model is built and searched
-    # meanwhile, and the re-scoring finds them ready
-    exact_calls = [lambda: compile_scores(mesh), lambda: renderer(mesh).geometry()]
-    with _Background(exact_calls) as exact_ready:
+    with Background(exact_calls(mesh)) as exact_ready:
+        model, timings["build"] = timed(model_for, mesh, model, 0.5 * (lo + hi), report)
+        report("starts", 0, 0)
         t0 = time.perf_counter()
-        model = model_for(mesh, model, mid, note)
-        timings["build"] = time.perf_counter() - t0
-        maximise = MAXIMISE[measure]
-        sign = -1.0 if maximise else 1.0
-
-        note("starts")
-        t0 = time.perf_counter()
-        smodel, name = search_model(model, measure, mid)
-        dtype = model.center.dtype
-        bounds = jnp.asarray([lo, hi], dtype)
-        names, coef = _program(name, sign)
-        coef = jnp.asarray(coef, dtype)
-        p = 4 if hi > lo else 3
-        host = smodel._kernel_unusable(jnp.zeros((1, 3))) is None and "heuristic" not in names
-        token = _kernel_jax.register_model(smodel) if host else None
-        # compile the search and the exact scores while the coarse sweep runs (XLA compiles
-        # without the GIL; the sweep is numba's); the calls below then find them compiled
-        search_args = (smodel.center, smodel.radius, jnp.zeros((int(starts), p), dtype), bounds)
-        resolution_arg = jnp.asarray(float(smodel.resolution), dtype)
-        search_args += (coef, token, resolution_arg, solver, names, int(max_steps))
-        calls = [lambda: _search_host.lower(*search_args).compile()] if host else []
-        with _Background(calls) as compiling:
-            dirs = sphere_points(int(coarse))
-            coarse_eyes = mesh.center + mid * mesh.radius * dirs
-            values = np.asarray(smodel.sweep(coarse_eyes, names=(name,))[name])
-            sep = 2.0 * np.sqrt(4.0 * np.pi / coarse) if separation is None else float(separation)
-            picked = pick_separated(dirs, sign * values, int(starts), sep)
+        plan = plan_search(model, measure, lo, hi, solver, max_steps)
+        with Background(compile_calls(plan, starts)) as compiling:
+            begin = coarse_starts(mesh, plan, coarse, starts, separation)
             timings["starts"] = time.perf_counter() - t0
-
-            note("optimise")
-            t0 = time.perf_counter()
-            s0 = 0.0  # the middle of the distance range
-            y0s = _minimise.initial(jnp.asarray(dirs[picked], dtype), hi > lo, s0)
-            if host:
-                compiling.wait(0)
-                traces, ends, paths = _search_host(
-                    smodel.center, smodel.radius, y0s, bounds, coef, token, resolution_arg,
-                    solver, names, int(max_steps),
-                )  # fmt: skip
-            else:
-                traces, ends, paths = _search(
-                    smodel, y0s, bounds, coef, solver, names, int(max_steps)
-                )
-            ends = np.asarray(ends, np.float64)
-            final_values = soft_values(smodel, ends, name, coarse_eyes)
-            timings["optimise"] = time.perf_counter() - t0
-
-            note("rescore")
-            t0 = time.perf_counter()
-            ok = np.isfinite(final_values) & np.all(np.isfinite(ends), axis=1)
-            end_dirs = ends - mesh.center
-            end_dirs /= np.linalg.norm(end_dirs, axis=1, keepdims=True)
-            score = np.where(ok, sign * final_values, np.inf)
-            best = pick_separated(end_dirs, score, int(rescore), np.radians(0.5))
-            best = best[ok[best]]
-            cand = np.concatenate([ends[best], coarse_eyes[picked[:1]]])
-            exact_ready.wait(len(exact_calls) - 1)
-            scored = []
-            for e in cand:
-                view = exact_view(mesh, e, resolution=resolution)
-                scored.append((*exact_value(mesh, view, measure, mid, resolution), view))
-            exact_vals = np.array([s[0] for s in scored])
-            exact_errs = np.array([s[1] for s in scored])
-            empty = np.array([s[2]["visible_faces"] == 0 for s in scored])
-            if empty.all():
-                raise EmptyViewError(
-                    f"none of the {len(cand)} candidate views sees the mesh (a flat mesh seen "
-                    "edge-on from every start?); use a larger coarse sweep"
-                )
-            soft_cand = np.concatenate([final_values[best], values[picked[:1]]])
-            win = choose(exact_vals, exact_errs, soft_cand, maximise, empty)
-            timings["rescore"] = time.perf_counter() - t0
-
-        eye = cand[win]
-        rel = eye - mesh.center
-        dist = float(np.linalg.norm(rel))
-        soft_at = float(soft_cand[win])
-        return BestView(
-            eye=eye,
-            direction=rel / dist,
-            distance=dist / mesh.radius,
-            value=soft_at,
-            exact_value=float(exact_vals[win]),
-            exact_error=float(exact_errs[win]),
-            exact=scored[win][2],
-            measure=measure,
-            maximise=maximise,
-            start_eyes=coarse_eyes[picked],
-            start_values=values[picked],
-            final_eyes=ends,
-            final_values=final_values,
-            statuses=_minimise.status_names(traces.result),
-            iterations=np.asarray(traces.steps),
-            trace=np.asarray(paths, np.float64),
-            candidate_eyes=cand,
-            candidate_values=exact_vals,
-            candidate_errors=exact_errs,
-            candidate_soft_values=soft_cand,
-            coarse_eyes=coarse_eyes,
-            coarse_values=values,
-            view=scored[win][3],
-            seconds=time.perf_counter() - t_start,
-            timings=timings,
-        )
+            report("optimise", 0, 0)
+            ends, timings["optimise"] = timed(optimise, plan, begin, compiling)
+            report("rescore", 0, 0)
+            cands, timings["rescore"] = timed(
+                rescore_ends, mesh, plan, begin, ends, rescore, resolution, exact_ready
+            )
+        seconds = time.perf_counter() - t_start
+        return assemble(mesh, plan, begin, ends, cands, seconds, timings)

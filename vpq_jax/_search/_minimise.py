@@ -32,11 +32,13 @@ RADIAL_PENALTY = 1e-2
 FORWARD = {"autodiff_mode": "fwd"}
 
 
-def default_solver() -> optx.AbstractMinimiser:
-    """BFGS with tolerances suited to viewpoint measures: it stops when a step moves the
-    direction by less than ~1e-3 rad (0.06 degrees) and changes the value by less than
-    1e-3 relative, far below what the exact pass can tell apart at 512^2."""
-    return optx.BFGS(rtol=1e-3, atol=1e-6)
+def default_solver(rtol: float = 1e-3, atol: float = 1e-6) -> optx.AbstractMinimiser:
+    """BFGS, the minimiser of every search of vpq_jax unless one is given. The default
+    tolerances suit viewpoint measures: it stops when a step moves the direction by less
+    than ~1e-3 rad (0.06 degrees) and changes the value by less than 1e-3 relative, far
+    below what the exact pass can tell apart at 512^2. A caller that needs others (the
+    camera path: `vpq_jax._path._camera_path.PATH_RTOL`) passes them and says why."""
+    return optx.BFGS(rtol=rtol, atol=atol)
 
 
 def direction(y: Float[Array, " p"]) -> Float[Array, "3"]:
@@ -84,20 +86,114 @@ class Trace(eqx.Module):
     # a start's last step repeat its final y
 
 
+# optimistix statuses by the names vpq_jax reports; any other status is "failed"
+STATUSES = (
+    (optx.RESULTS.successful, "successful"),
+    (optx.RESULTS.nonlinear_max_steps_reached, "max_steps"),
+    (optx.RESULTS.nonfinite, "nonfinite"),
+)
+
+
 def status_names(results: optx.RESULTS) -> list[str]:
-    """Readable names of a batch of optimistix statuses ("successful", "max_steps", ...)."""
-    codes = np.atleast_1d(np.asarray(results._value))  # host: iterating a jax array compiles
-    names = {
-        int(optx.RESULTS.successful._value): "successful",
-        int(optx.RESULTS.nonlinear_max_steps_reached._value): "max_steps",
-        int(optx.RESULTS.nonfinite._value): "nonfinite",
-    }
-    return [names.get(int(c), "failed") for c in codes]
+    """Readable names of a batch of optimistix statuses ("successful", "max_steps", ...),
+    by optimistix's own elementwise comparison (``results == optx.RESULTS.successful``),
+    on host copies of the statuses: comparing jax arrays would compile a program."""
+    host = jax.tree.map(np.asarray, results)
+    found = [(np.atleast_1d(np.asarray(host == status)), name) for status, name in STATUSES]
+    names = np.full(found[0][0].shape, "failed", object)
+    for mask, name in found:
+        names[mask] = name
+    return names.tolist()
 
 
 def _where(pred, a, b):
     """`optx.RESULTS.where` for a batch of statuses (it takes a scalar predicate)."""
     return jax.vmap(optx.RESULTS.where)(pred, a, b)
+
+
+class _OneStart:
+    """The solver's ``init`` / ``terminate`` / ``step`` / ``postprocess`` for one start, as
+    ``optimistix.minimise`` calls them (``fn`` returning ``(value, None)``; no tags), each
+    with the start's ``active`` flag, which reaches ``fn`` only under ``pass_active``.
+    `minimise_many` runs them under `jax.vmap`."""
+
+    def __init__(self, fn, solver, args, options: dict, pass_active: bool):
+        self.solver, self.args, self.options = solver, args, options
+        self.pass_active, self.tags = pass_active, frozenset()
+
+        def fn_aux(y, a):
+            return jnp.asarray(fn(y, a)), None
+
+        self.fn = fn_aux
+
+    def full(self, active):
+        return (self.args, active) if self.pass_active else self.args
+
+    def init(self, y, active, f_struct):
+        return self.solver.init(
+            self.fn, y, self.full(active), self.options, f_struct, None, self.tags
+        )
+
+    def stop(self, y, state, active):
+        done, result = self.solver.terminate(
+            self.fn, y, self.full(active), self.options, state, self.tags
+        )
+        return done, optx.RESULTS.where(jnp.all(jnp.isfinite(y)), result, optx.RESULTS.nonfinite)
+
+    def step(self, y, state, active):
+        y, state, _ = self.solver.step(
+            self.fn, y, self.full(active), self.options, state, self.tags
+        )
+        return y, state
+
+    def post(self, y, state, result, active):
+        out = self.solver.postprocess(
+            self.fn, y, None, self.full(active), self.options, state, self.tags, result
+        )
+        return out[0]
+
+
+def _loop(one: _OneStart, y0s: Array, on: Array, max_steps: int):
+    """The solver's steps from every start at once (``on``: all active) until each has
+    stopped (optimistix's termination, a non-finite iterate, or ``max_steps``): (y, steps,
+    state, done, result, path) with every accepted iterate in ``path``."""
+    n = y0s.shape[0]
+    f_struct = jax.ShapeDtypeStruct((), y0s.dtype)
+    states0 = jax.vmap(lambda y, a: one.init(y, a, f_struct))(y0s, on)
+    dynamic0, static = eqx.partition(states0, eqx.is_array)
+    done0, result0 = jax.vmap(one.stop)(y0s, states0, on)
+    path0 = jnp.broadcast_to(y0s[:, None], (n, max_steps + 1, y0s.shape[1]))
+    rows = jnp.arange(max_steps + 1)
+
+    def running(steps, done, result):
+        return (~done) & (result == optx.RESULTS.successful) & (steps < max_steps)
+
+    def cond(carry):
+        _, steps, _, done, result, _ = carry
+        return jnp.any(running(steps, done, result))
+
+    def body(carry):
+        y, steps, dynamic, done, result, path = carry
+        active = running(steps, done, result)
+        new_y, new_state = jax.vmap(one.step)(y, eqx.combine(static, dynamic), active)
+        new_done, new_result = jax.vmap(one.stop)(new_y, new_state, active)
+
+        def keep(new, old):
+            return jnp.where(active.reshape((n,) + (1,) * (new.ndim - 1)), new, old)
+
+        new_dynamic = jax.tree.map(keep, eqx.partition(new_state, eqx.is_array)[0], dynamic)
+        y = keep(new_y, y)
+        steps = steps + active.astype(steps.dtype)
+        # rows from the new step on hold the new y, so plots need no masking
+        fill = (rows[None, :] >= steps[:, None]) & active[:, None]
+        path = jnp.where(fill[..., None], y[:, None, :], path)
+        done = jnp.where(active, new_done, done)
+        result = _where(active, new_result, result)
+        return y, steps, new_dynamic, done, result, path
+
+    carry = (y0s, jnp.zeros(n, jnp.int32), dynamic0, done0, result0, path0)
+    y, steps, dynamic, done, result, path = jax.lax.while_loop(cond, body, carry)
+    return y, steps, eqx.combine(static, dynamic), done, result, path
 
 
 def minimise_many(
@@ -125,70 +221,10 @@ def minimise_many(
     that is False once the start has stopped (its steps are computed, under vmap, and
     thrown away), so that an objective evaluated on the host can skip it."""
     options = FORWARD if options is None else options
-    tags = frozenset()
-
-    def fn_aux(y, a):
-        return jnp.asarray(fn(y, a)), None
-
-    def full(active):
-        return (args, active) if pass_active else args
-
-    f_struct = jax.ShapeDtypeStruct((), y0s.dtype)
+    one = _OneStart(fn, solver, args, options, pass_active)
     on = jnp.ones(y0s.shape[0], bool)
-
-    def init(y, a):
-        return solver.init(fn_aux, y, full(a), options, f_struct, None, tags)
-
-    states0 = jax.vmap(init)(y0s, on)
-    dynamic0, static = eqx.partition(states0, eqx.is_array)
-
-    def stop(y, state, a):
-        done, result = solver.terminate(fn_aux, y, full(a), options, state, tags)
-        return done, optx.RESULTS.where(jnp.all(jnp.isfinite(y)), result, optx.RESULTS.nonfinite)
-
-    def step(y, state, a):
-        y, state, _ = solver.step(fn_aux, y, full(a), options, state, tags)
-        return y, state
-
-    def running(steps, done, result):
-        return (~done) & (result == optx.RESULTS.successful) & (steps < max_steps)
-
-    n = y0s.shape[0]
-    done0, result0 = jax.vmap(stop)(y0s, states0, on)
-    path0 = jnp.broadcast_to(y0s[:, None], (n, max_steps + 1, y0s.shape[1]))
-    rows = jnp.arange(max_steps + 1)
-
-    def cond(carry):
-        _, steps, _, done, result, _ = carry
-        return jnp.any(running(steps, done, result))
-
-    def body(carry):
-        y, steps, dynamic, done, result, path = carry
-        active = running(steps, done, result)
-        new_y, new_state = jax.vmap(step)(y, eqx.combine(static, dynamic), active)
-        new_done, new_result = jax.vmap(stop)(new_y, new_state, active)
-
-        def keep(new, old):
-            return jnp.where(active.reshape((n,) + (1,) * (new.ndim - 1)), new, old)
-
-        new_dynamic = jax.tree.map(keep, eqx.partition(new_state, eqx.is_array)[0], dynamic)
-        y = keep(new_y, y)
-        steps = steps + active.astype(steps.dtype)
-        # rows from the new step on hold the new y, so plots need no masking
-        fill = (rows[None, :] >= steps[:, None]) & active[:, None]
-        path = jnp.where(fill[..., None], y[:, None, :], path)
-        done = jnp.where(active, new_done, done)
-        result = _where(active, new_result, result)
-        return y, steps, new_dynamic, done, result, path
-
-    carry = (y0s, jnp.zeros(n, jnp.int32), dynamic0, done0, result0, path0)
-    y, steps, dynamic, done, result, path = jax.lax.while_loop(cond, body, carry)
+    y, steps, state, done, result, path = _loop(one, y0s, on, max_steps)
     limit = jax.vmap(lambda _: optx.RESULTS.nonlinear_max_steps_reached)(steps)
     result = _where((result == optx.RESULTS.successful) & ~done, limit, result)
-    state = eqx.combine(static, dynamic)
-
-    def post(y, state, result, a):
-        return solver.postprocess(fn_aux, y, None, full(a), options, state, tags, result)[0]
-
-    y = jax.vmap(post)(y, state, result, on)
+    y = jax.vmap(one.post)(y, state, result, on)
     return Trace(y=y, steps=steps, result=result, path=path)

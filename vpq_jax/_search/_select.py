@@ -30,15 +30,45 @@ from .._exact._sweep import ERROR_MEASURES, measure_errors, view_measures
 from .._exact._view import ExactView, exact_view
 from .._geometry._mesh import Mesh, load_mesh
 from .._geometry._viewpoints import ICOSPHERE_COUNTS, sphere_points
-from .._measures._formulas import mixture_kl, plogq, safe_normalise
+from .._measures._formulas import kl_log_q, mixture_kl
+from .._progress import Report, reporter
 from .._soft._model import SoftModel
 from . import _minimise
 from ._best_view import distance_bounds, model_for
+from ._stages import timed
 
 DEFAULT_THRESHOLD = 0.01  # nats; used when neither n nor threshold is given
 # Default bound on the number of views (n, or max_views in threshold mode): each view is
 # refined by gradient, rendered exactly and pictured, so 10000 views run for hours.
 MAX_N = 64
+
+
+@dataclasses.dataclass(frozen=True)
+class JointResult:
+    """The joint optimisation of `select_views` (``joint=True``): the soft and exact mixture
+    KL of the views before and after it, the exact values' error estimates, whether it was
+    kept (only if it did not raise the exact mixture KL), and the solver's steps and status.
+    ``result["kept"]`` reads a field as the dict of earlier releases did."""
+
+    soft_before: float
+    soft_after: float
+    exact_before: float
+    exact_before_error: float
+    exact_after: float
+    exact_after_error: float
+    kept: bool
+    steps: int
+    status: str
+
+    def to_dict(self) -> dict:
+        """JSON-ready record: the fields, in this order."""
+        return dataclasses.asdict(self)
+
+    def __getitem__(self, key: str):
+        """``result[key]``: the field ``key`` (the dict of earlier releases)."""
+        if key not in self.to_dict():
+            raise KeyError(key)
+        return getattr(self, key)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -58,9 +88,9 @@ class Selection:
             estimate (`vpq_jax.view_measures`).
         increases: indices of the steps at which the mixture KL went up (soft).
         stop: why selection stopped: "n", "threshold" or "max_views".
-        joint: None, or the joint optimisation's soft and exact mixture KL before and
-            after (with the exact values' error estimates) and whether it was kept (only if
-            it did not raise the exact mixture KL).
+        joint: None, or the joint optimisation's `JointResult`: soft and exact mixture KL
+            before and after (with the exact values' error estimates) and whether it was
+            kept (only if it did not raise the exact mixture KL).
         seconds, timings: wall time in total and per stage.
     """
 
@@ -76,11 +106,12 @@ class Selection:
     exact_errors: Float[np.ndarray, " n"]
     increases: list[int]
     stop: str
-    joint: dict | None
+    joint: JointResult | None
     seconds: float
     timings: dict[str, float]
 
-    def summary(self) -> dict:
+    def to_dict(self) -> dict:
+        """JSON-ready record (lists and numbers)."""
         return {
             "eyes": self.eyes.tolist(),
             "directions": self.directions.tolist(),
@@ -94,23 +125,26 @@ class Selection:
             "exact_errors": self.exact_errors.tolist(),
             "increases": self.increases,
             "stop": self.stop,
-            "joint": self.joint,
+            "joint": None if self.joint is None else self.joint.to_dict(),
             "seconds": self.seconds,
             "timings": self.timings,
         }
 
+    def summary(self) -> dict:
+        """`to_dict` (its name before release 0.2)."""
+        return self.to_dict()
 
-def _p(model: SoftModel, e: Array) -> Array:
+
+def soft_distribution(model: SoftModel, e: Array) -> Array:
     """Soft distribution p(.|v) over faces (internal order) at eye ``e``."""
     return model.distribution(e)[0]
 
 
-def _kl_q(model: SoftModel, mix: Array) -> Array:
-    """KL of a mixture over faces (internal order) to q = A / A_T. The mixture is
-    normalised, so views that see nothing (p = 0) are left out of it, as in `mixture_kl`;
-    +inf if no view sees anything."""
-    m = safe_normalise(mix)
-    return jnp.where(mix.sum() > 0, (plogq(m, m) - m * model.log_q).sum(), jnp.inf)
+def kl_to_q(model: SoftModel, mix: Array) -> Array:
+    """KL of a mixture over faces (internal order) to q = A / A_T (`kl_log_q` with the
+    model's log q). The mixture is normalised, so views that see nothing (p = 0) are left
+    out of it, as in `mixture_kl`; +inf if no view sees anything."""
+    return kl_log_q(mix, model.log_q)
 
 
 @eqx.filter_jit
@@ -124,7 +158,7 @@ def _added_value(model: SoftModel, total: Array, count: Array, e: Array) -> Arra
     """Soft mixture KL once the view from ``e`` joins ``count`` views whose distributions
     sum to ``total``, plus the new view's faintness penalty."""
     p, penalty = model.distribution(e)
-    return _kl_q(model, (total + p) / (count + 1.0)) + penalty
+    return kl_to_q(model, (total + p) / (count + 1.0)) + penalty
 
 
 @eqx.filter_jit
@@ -150,7 +184,7 @@ def _refine(model, y0, total, count, bounds, solver, max_steps: int):
 def _set_value(model: SoftModel, eyes: Array) -> Array:
     """Soft mixture KL of a set of eyes (n, 3), plus the views' faintness penalties."""
     p, penalty = jax.vmap(model.distribution)(eyes)
-    return _kl_q(model, p.mean(axis=0)) + penalty.sum()
+    return kl_to_q(model, p.mean(axis=0)) + penalty.sum()
 
 
 @eqx.filter_jit
@@ -194,6 +228,241 @@ def check_selection(n, threshold, max_views, candidates, max_n: int = MAX_N) -> 
         )
 
 
+@dataclasses.dataclass(frozen=True)
+class _Settings:
+    """`select_views`'s arguments, checked (`check_select`)."""
+
+    target: int  # views to select at most: n, or max_views in threshold mode
+    stop: str  # why selection stops if it reaches ``target``: "n" or "max_views"
+    threshold: float | None
+    candidates: int
+    distance: float
+    refine: bool
+    joint: bool
+    solver: optx.AbstractMinimiser
+    max_steps: int
+    resolution: int | str
+    errors: bool
+
+
+def check_select(
+    n,
+    threshold,
+    max_views,
+    candidates,
+    max_n,
+    distance,
+    solver,
+    max_steps,
+    resolution,
+    *,
+    refine: bool,
+    joint: bool,
+    errors: bool,
+) -> _Settings:
+    """`select_views`'s arguments checked before any work (`VPQError`), with the defaults
+    filled in."""
+    check_selection(n, threshold, max_views, candidates, max_n)
+    resolution = check_resolution("resolution", resolution, 8)
+    if n is None and threshold is None:
+        threshold = DEFAULT_THRESHOLD
+    lo, hi = distance_bounds(distance)
+    if hi > lo:
+        raise VPQError("select_views takes a fixed distance (a number), not a range")
+    return _Settings(
+        target=int(n) if n is not None else int(max_views),
+        stop="max_views" if n is None else "n",
+        threshold=threshold,
+        candidates=int(candidates),
+        distance=lo,
+        solver=_minimise.default_solver() if solver is None else solver,
+        max_steps=int(max_steps),
+        resolution=resolution,
+        refine=refine,
+        joint=joint,
+        errors=errors,
+    )
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _Pool:
+    """The candidate views: unit directions and eyes (model dtype) at the distance."""
+
+    dirs: Float[np.ndarray, "c 3"]
+    eyes: Float[Array, "c 3"]
+    bounds: Float[Array, "2"]  # (distance, distance)
+
+
+def candidate_pool(mesh: Mesh, model: SoftModel, s: _Settings) -> _Pool:
+    """Icosphere vertices when the count is one of `ICOSPHERE_COUNTS`, else Fibonacci."""
+    dtype = model.center.dtype
+    kind = "icosphere" if s.candidates in ICOSPHERE_COUNTS else "fibonacci"
+    dirs = sphere_points(s.candidates, kind)
+    eyes = jnp.asarray(mesh.center + s.distance * mesh.radius * dirs, dtype)
+    return _Pool(dirs=dirs, eyes=eyes, bounds=jnp.asarray([s.distance, s.distance], dtype))
+
+
+def next_picks(
+    model: SoftModel,
+    pool: _Pool,
+    total: Array,
+    count: Array,
+    fixed: float,
+    excluded: np.ndarray,
+    s: _Settings,
+) -> tuple[int, list[tuple[np.ndarray, float]]]:
+    """The best candidate to join ``count`` views whose distributions sum to ``total``
+    (and whose faintness penalties sum to ``fixed``), never an ``excluded`` one, and its
+    (eye, soft mixture KL) picks, best first: with ``refine``, the refined eye if it is no
+    worse, then the candidate itself. `EmptyViewError` if no candidate sees the mesh."""
+    scores = np.asarray(_mixture_scores(model, pool.eyes, total, count), np.float64) + fixed
+    scores[excluded] = np.inf
+    best = int(np.argmin(scores))
+    if not np.isfinite(scores[best]):
+        raise EmptyViewError(
+            f"none of the {len(pool.eyes)} candidate views sees the mesh (a flat mesh seen "
+            "edge-on from every candidate?); use more candidates"
+        )
+    picks = [(np.asarray(pool.eyes[best], np.float64), float(scores[best]))]
+    if s.refine:
+        y0 = jnp.asarray(pool.dirs[best], model.center.dtype)
+        _, e, refined = _refine(model, y0, total, count, pool.bounds, s.solver, s.max_steps)
+        refined = float(refined) + fixed
+        if np.isfinite(refined) and refined <= picks[0][1]:
+            picks.insert(0, (np.asarray(e, np.float64), refined))
+    return best, picks
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _Greedy:
+    """The greedy selection: eyes, their exact views, the soft mixture KL after each,
+    the steps at which it rose, and why it stopped."""
+
+    eyes: Float[np.ndarray, "n 3"]
+    views: list[ExactView]
+    curve: list[float]
+    increases: list[int]
+    stop: str
+
+
+def greedy(mesh: Mesh, model: SoftModel, pool: _Pool, s: _Settings, report: Report) -> _Greedy:
+    """Views added one at a time (`next_picks`) until ``s.target`` or the threshold; a
+    candidate whose exact view sees nothing is excluded instead."""
+    dtype = model.center.dtype
+    total = jnp.zeros(model.log_q.shape, dtype)
+    chosen: list[np.ndarray] = []
+    views: list[ExactView] = []  # the exact view of each chosen one
+    curve: list[float] = []
+    increases: list[int] = []
+    stop = s.stop
+    excluded = np.zeros(len(pool.eyes), bool)  # candidates whose exact view sees nothing
+    fixed = 0.0  # faintness penalties of the chosen views (0 unless faint)
+    while len(chosen) < s.target:
+        report(f"view {len(chosen) + 1}", 0, 0)
+        count = jnp.asarray(float(len(chosen)), dtype)
+        best, picks = next_picks(model, pool, total, count, fixed, excluded, s)
+        if chosen and s.threshold is not None and curve[-1] - picks[0][1] < s.threshold:
+            stop = "threshold"
+            break
+        seen = _first_seen(mesh, picks, s.resolution)
+        if seen is None:  # the soft model saw a view the exact pass does not: never pick it
+            excluded[best] = True
+            continue
+        eye, value, view = seen
+        if chosen and value > curve[-1]:
+            increases.append(len(chosen))
+        chosen.append(eye)
+        views.append(view)
+        curve.append(value)
+        p, penalty = _distribution(model, jnp.asarray(eye, dtype))
+        total, fixed = total + p, fixed + float(penalty)
+    return _Greedy(np.array(chosen), views, curve, increases, stop)
+
+
+def exact_curve(
+    mesh: Mesh, views: list[ExactView], errors: bool
+) -> tuple[Float[np.ndarray, " n"], Float[np.ndarray, " n"]]:
+    """The exact mixture KL of the first 1, 2, ... ``views`` and its error estimates."""
+    rows = [_mixture(mesh, views[: i + 1], errors) for i in range(len(views))]
+    curve, curve_errors = (np.array(c) for c in zip(*rows, strict=True))
+    return curve, curve_errors
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _Views:
+    """A set of views: eyes, exact views, exact mixture KL and its error estimate."""
+
+    eyes: Float[np.ndarray, "n 3"]
+    views: list[ExactView]
+    kl: float
+    kl_error: float
+
+
+def joint_views(
+    mesh: Mesh, model: SoftModel, before: _Views, bounds: Array, s: _Settings
+) -> tuple[JointResult, _Views]:
+    """All views of ``before`` optimised together (twice the refinement's steps), and the
+    outcome: kept only if every view still sees the mesh and the exact mixture KL does
+    not rise."""
+    dtype = model.center.dtype
+    rel = before.eyes - mesh.center
+    ys = jnp.asarray(rel / np.linalg.norm(rel, axis=1, keepdims=True), dtype)
+    tr, jeyes = _joint(model, ys, bounds, s.solver, s.max_steps * 2)
+    jeyes = np.asarray(jeyes, np.float64)
+    soft_before = float(_set_kl(model, jnp.asarray(before.eyes, dtype)))
+    soft_after = float(_set_kl(model, jnp.asarray(jeyes, dtype)))
+    jviews = [exact_view(mesh, e, resolution=s.resolution) for e in jeyes]
+    exact_before = float(before.kl)
+    exact_after, after_error = _mixture(mesh, jviews, s.errors)
+    sees = all(v.solid_angles.sum() > 0 for v in jviews)  # never trade a view for none
+    kept = bool(sees and np.isfinite(exact_after) and exact_after <= exact_before)
+    result = JointResult(
+        soft_before=soft_before,
+        soft_after=soft_after,
+        exact_before=exact_before,
+        exact_before_error=float(before.kl_error),
+        exact_after=exact_after,
+        exact_after_error=after_error,
+        kept=kept,
+        steps=int(tr.steps[0]),
+        status=_minimise.status_names(tr.result)[0],
+    )
+    return result, _Views(jeyes, jviews, exact_after, after_error)
+
+
+def assemble(
+    mesh: Mesh,
+    found: _Greedy,
+    curve: tuple[np.ndarray, np.ndarray],
+    final: _Views,
+    joint: JointResult | None,
+    errors: bool,
+    t_start: float,
+    timings: dict[str, float],
+) -> Selection:
+    """The `Selection` of the stages' outputs (``final``: the views returned, the greedy
+    ones unless the joint optimisation was kept), with each view's own exact KL."""
+    singles = [view_measures(mesh, v, errors=errors) for v in final.views]
+    rel = final.eyes - mesh.center
+    return Selection(
+        eyes=final.eyes,
+        directions=rel / np.linalg.norm(rel, axis=1, keepdims=True),
+        kl_curve=np.array(found.curve),
+        exact_kl_curve=curve[0],
+        exact_kl_curve_errors=curve[1],
+        exact_values=np.array([m["kl"] for m in singles]),
+        exact_errors=np.array([m.get("kl_error", np.nan) for m in singles]),
+        greedy_eyes=found.eyes.copy(),
+        exact_kl=float(final.kl),
+        exact_kl_error=float(final.kl_error),
+        increases=found.increases,
+        stop=found.stop,
+        joint=joint,
+        seconds=time.perf_counter() - t_start,
+        timings=timings,
+    )
+
+
 def select_views(
     mesh,
     n: int | None = None,
@@ -210,7 +479,7 @@ def select_views(
     max_steps: int = 60,
     resolution: int | str = "auto",
     errors: bool = True,
-    progress: Callable[[str], None] | None = None,
+    progress: bool | Callable | None = None,
 ) -> Selection:
     """Greedy KL n-view selection (Sbert et al. 2005, Eq. 6).
 
@@ -237,7 +506,10 @@ def select_views(
             buffer of that many pixels a side.
         errors: estimate the exact values' errors (for an item buffer this computes the
             converged views too); without, the ``*_error`` fields are NaN.
-        progress: called with a stage name as each starts.
+        progress: `vpq_jax._progress.reporter`'s: ``progress(stage, 0, 0)`` as each stage
+            ("build", "view 1", "view 2", ..., "exact", "joint") starts, or True for
+            stderr (a callable of one argument gets the stage name, as in earlier
+            releases).
 
     Raises:
         VPQError: bad counts, threshold, resolution or distance; `MeshError` for bad
@@ -246,130 +518,25 @@ def select_views(
             every candidate).
     """
     t_start = time.perf_counter()
-    check_selection(n, threshold, max_views, candidates, max_n)
-    resolution = check_resolution("resolution", resolution, 8)
-    if n is not None and n > max_views:
-        max_views = int(n)
-    if n is None and threshold is None:
-        threshold = DEFAULT_THRESHOLD
-    lo, hi = distance_bounds(distance)
-    if hi > lo:
-        raise VPQError("select_views takes a fixed distance (a number), not a range")
+    s = check_select(
+        n, threshold, max_views, candidates, max_n, distance, solver, max_steps, resolution,
+        refine=refine, joint=joint, errors=errors,
+    )  # fmt: skip
     mesh = load_mesh(mesh)
-    solver = _minimise.default_solver() if solver is None else solver
-    note = progress or (lambda stage: None)
+    report = reporter(progress)
     timings: dict[str, float] = {}
-    t0 = time.perf_counter()
-    model = model_for(mesh, model, lo, note)
-    timings["build"] = time.perf_counter() - t0
-
-    dtype = model.center.dtype
-    kind = "icosphere" if candidates in ICOSPHERE_COUNTS else "fibonacci"
-    dirs = sphere_points(int(candidates), kind)
-    cand = jnp.asarray(mesh.center + lo * mesh.radius * dirs, dtype)
-    bounds = jnp.asarray([lo, lo], dtype)
-    total = jnp.zeros(model.log_q.shape, dtype)
-    chosen: list[np.ndarray] = []
-    exact_rows: list[ExactView] = []  # the exact view of each chosen one
-    curve: list[float] = []
-    increases: list[int] = []
-    stop = "max_views" if n is None else "n"
-    excluded = np.zeros(len(cand), bool)  # candidates whose exact view sees nothing
-    fixed = 0.0  # faintness penalties of the chosen views (0 unless faint)
-    t0 = time.perf_counter()
-    target = int(n) if n is not None else int(max_views)
-    while len(chosen) < target:
-        note(f"view {len(chosen) + 1}")
-        count = jnp.asarray(float(len(chosen)), dtype)
-        scores = np.asarray(_mixture_scores(model, cand, total, count), np.float64) + fixed
-        scores[excluded] = np.inf
-        best = int(np.argmin(scores))
-        if not np.isfinite(scores[best]):
-            raise EmptyViewError(
-                f"none of the {len(cand)} candidate views sees the mesh (a flat mesh seen "
-                "edge-on from every candidate?); use more candidates"
-            )
-        picks = [(np.asarray(cand[best], np.float64), float(scores[best]))]
-        if refine:
-            y0 = jnp.asarray(dirs[best], dtype)
-            _, e, refined = _refine(model, y0, total, count, bounds, solver, int(max_steps))
-            refined = float(refined) + fixed
-            if np.isfinite(refined) and refined <= picks[0][1]:
-                picks.insert(0, (np.asarray(e, np.float64), refined))
-        if chosen and threshold is not None and curve[-1] - picks[0][1] < threshold:
-            stop = "threshold"
-            break
-        seen = _first_seen(mesh, picks, resolution)
-        if seen is None:  # the soft model saw a view the exact pass does not: never pick it
-            excluded[best] = True
-            continue
-        eye, value, view = seen
-        if chosen and value > curve[-1]:
-            increases.append(len(chosen))
-        chosen.append(eye)
-        exact_rows.append(view)
-        curve.append(value)
-        p, penalty = _distribution(model, jnp.asarray(eye, dtype))
-        total, fixed = total + p, fixed + float(penalty)
-    timings["greedy"] = time.perf_counter() - t0
-
-    eyes = np.array(chosen)
-    greedy_eyes = eyes.copy()
-    note("exact")
-    t0 = time.perf_counter()
-    curve_rows = [_mixture(mesh, exact_rows[: i + 1], errors) for i in range(len(eyes))]
-    exact_curve, curve_errors = (np.array(c) for c in zip(*curve_rows, strict=True))
-    exact_views, exact_kl, exact_kl_error = exact_rows, exact_curve[-1], curve_errors[-1]
-    timings["exact"] = time.perf_counter() - t0
-    joint_info = None
-    if joint and len(eyes) > 1:
-        note("joint")
-        t0 = time.perf_counter()
-        rel = eyes - mesh.center
-        ys = jnp.asarray(rel / np.linalg.norm(rel, axis=1, keepdims=True), dtype)
-        tr, jeyes = _joint(model, ys, bounds, solver, int(max_steps) * 2)
-        jeyes = np.asarray(jeyes, np.float64)
-        soft_before = float(_set_kl(model, jnp.asarray(eyes, dtype)))
-        soft_after = float(_set_kl(model, jnp.asarray(jeyes, dtype)))
-        jviews = [exact_view(mesh, e, resolution=resolution) for e in jeyes]
-        exact_before = float(exact_curve[-1])
-        exact_after, after_error = _mixture(mesh, jviews, errors)
-        sees = all(v.solid_angles.sum() > 0 for v in jviews)  # never trade a view for none
-        kept = bool(sees and np.isfinite(exact_after) and exact_after <= exact_before)
-        joint_info = {
-            "soft_before": soft_before,
-            "soft_after": soft_after,
-            "exact_before": exact_before,
-            "exact_before_error": float(curve_errors[-1]),
-            "exact_after": exact_after,
-            "exact_after_error": after_error,
-            "kept": kept,
-            "steps": int(tr.steps[0]),
-            "status": _minimise.status_names(tr.result)[0],
-        }
-        if kept:
-            eyes, exact_views, exact_kl, exact_kl_error = jeyes, jviews, exact_after, after_error
-        timings["joint"] = time.perf_counter() - t0
-
-    singles = [view_measures(mesh, v, errors=errors) for v in exact_views]
-    rel = eyes - mesh.center
-    return Selection(
-        eyes=eyes,
-        directions=rel / np.linalg.norm(rel, axis=1, keepdims=True),
-        kl_curve=np.array(curve),
-        exact_kl_curve=exact_curve,
-        exact_kl_curve_errors=curve_errors,
-        exact_values=np.array([m["kl"] for m in singles]),
-        exact_errors=np.array([m.get("kl_error", np.nan) for m in singles]),
-        greedy_eyes=greedy_eyes,
-        exact_kl=float(exact_kl),
-        exact_kl_error=float(exact_kl_error),
-        increases=increases,
-        stop=stop,
-        joint=joint_info,
-        seconds=time.perf_counter() - t_start,
-        timings=timings,
-    )
+    model, timings["build"] = timed(model_for, mesh, model, s.distance, report)
+    pool = candidate_pool(mesh, model, s)
+    found, timings["greedy"] = timed(greedy, mesh, model, pool, s, report)
+    report("exact", 0, 0)
+    curve, timings["exact"] = timed(exact_curve, mesh, found.views, s.errors)
+    final = _Views(found.eyes.copy(), found.views, curve[0][-1], curve[1][-1])
+    result = None
+    if s.joint and len(found.eyes) > 1:
+        report("joint", 0, 0)
+        (result, moved), timings["joint"] = timed(joint_views, mesh, model, final, pool.bounds, s)
+        final = moved if result.kept else final
+    return assemble(mesh, found, curve, final, result, s.errors, t_start, timings)
 
 
 def _first_seen(

@@ -20,13 +20,12 @@ from typing import Any
 import numpy as np
 from jaxtyping import Float
 
-from .._exact._sweep import MAXIMISE
+from .._compat import renamed
 from .._exact._view import AUTO, parse_resolution
 from .._geometry._mesh import Mesh, load_mesh
 from .._json import finite_or_none
-
-# Measures compared, in report order.
-VERIFY_MEASURES = ("entropy", "kl", "entropy_background", "heuristic")
+from .._measures._registry import MAXIMISE, VERIFY_MEASURES  # the measures compared, in order
+from .._progress import reporter
 
 
 def _exact_resolution(resolution: int | str | None) -> tuple[int | str, int]:
@@ -171,8 +170,8 @@ class VerifyReport:
             )
         return "\n".join(rows)
 
-    def to_json(self) -> dict[str, Any]:
-        """A JSON-ready dict (lists and numbers; NaN and inf as None); `from_json` inverts it."""
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready dict (lists and numbers; NaN and inf as None); `from_dict` inverts it."""
         return {
             "mesh": self.mesh,
             "faces": self.faces,
@@ -189,9 +188,13 @@ class VerifyReport:
             "exact": {k: finite_or_none(v.tolist()) for k, v in self.exact.items()},
         }
 
+    def to_json(self) -> dict[str, Any]:
+        """`to_dict` (its name before release 0.2)."""
+        return self.to_dict()
+
     @classmethod
-    def from_json(cls, record: dict[str, Any]) -> VerifyReport:
-        """The report that `to_json` wrote (None read back as NaN)."""
+    def from_dict(cls, record: dict[str, Any]) -> VerifyReport:
+        """The report that `to_dict` wrote (None read back as NaN)."""
 
         def arr(x: Any) -> np.ndarray:
             a = np.asarray(x)
@@ -217,6 +220,11 @@ class VerifyReport:
             timings={k: num(v) for k, v in record["timings"].items()},
         )
 
+    @classmethod
+    def from_json(cls, record: dict[str, Any]) -> VerifyReport:
+        """`from_dict` (its name before release 0.2)."""
+        return cls.from_dict(record)
+
     def plot(self, path: str | os.PathLike[str], measure: str = "kl") -> None:
         """Save the exact, soft and error spheres of ``measure`` (`plot_verify`)."""
         from .._plot._sphere import plot_verify
@@ -224,57 +232,28 @@ class VerifyReport:
         plot_verify(self, path, measure=measure)
 
 
-def verify(
-    mesh: Mesh | Any,
-    *,
-    model: Any = None,
-    views: int = 642,
-    kind: str = "fibonacci",
-    resolution: int | str | None = AUTO,
-    distance_factor: float = 3.0,
-    errors: bool = True,
-    progress: Callable[[int, int], None] | None = None,
-    **model_options: Any,
-) -> VerifyReport:
-    """Compare the soft model with the exact pass over ``views`` viewpoints.
-
-    Args:
-        mesh: a `Mesh` (or anything `load_mesh` takes).
-        model: a prebuilt `SoftModel` of ``mesh``; by default one is built (and timed) with
-            ``model_options``, whose ``distance_factor`` and ``resolution`` default to this
-            call's, so that its masks and heuristic match the views compared.
-        views, kind: the viewpoint sphere (`sphere_points`); eyes at ``distance_factor``
-            bounding radii from the centre.
-        resolution: the exact pass's: ``"auto"`` (the default; None is the same) for
-            converged values, the heuristic from a 512² image; an integer for that item
-            buffer alone (`exact_sweep`).
-        errors: give the exact values their error estimates (``exact["<measure>_error"]``;
-            for an integer resolution this computes the converged values too).
-        progress: ``progress(done, total)`` callback of the exact sweep, first called with
-            ``done = 0`` as the sweep starts (after the soft model is built and swept).
-        **model_options: passed to `SoftModel.build` (e.g. ``samples``, ``points``).
-    """
-    import jax
-    import jax.numpy as jnp
-
-    from .._exact._sweep import exact_sweep
-    from .._geometry._viewpoints import sphere_points, viewpoints
-    from .._soft._model import SoftModel
-
-    if not isinstance(mesh, Mesh):
-        mesh = load_mesh(mesh)
+def check_model(mesh: Mesh, model: Any, model_options: dict[str, Any]) -> None:
+    """`verify` takes a prebuilt model of ``mesh`` or options to build one, not both."""
     if model is not None and model_options:
         raise TypeError(f"model options {sorted(model_options)} given with a prebuilt model")
     if model is not None and model.num_faces != mesh.num_faces:
         raise ValueError(f"model has {model.num_faces} faces but the mesh has {mesh.num_faces}")
-    resolution, side = _exact_resolution(resolution)
-    dirs = sphere_points(views, kind)
-    eyes = viewpoints(mesh, dirs, distance_factor)
+
+
+def soft_sweep(
+    mesh: Mesh, model: Any, eyes: Float[np.ndarray, "views 3"], options: dict[str, Any]
+) -> tuple[Any, dict[str, np.ndarray], dict[str, float]]:
+    """The soft model (``model``, or one built with ``options`` and timed), its
+    `VERIFY_MEASURES` at ``eyes`` and the seconds: "build_s", "soft_first_call_s" (the
+    sweep including jit compilation) and "soft_sweep_s" (the same sweep again)."""
+    import jax
+    import jax.numpy as jnp
+
+    from .._soft._model import SoftModel
 
     if model is None:
-        options = {"distance_factor": distance_factor, "resolution": side}
         t0 = time.perf_counter()
-        model = SoftModel.build(mesh, **{**options, **model_options})
+        model = SoftModel.build(mesh, **options)
         build_s = time.perf_counter() - t0
     else:
         build_s = float(model.build_seconds)
@@ -285,39 +264,102 @@ def verify(
     t0 = time.perf_counter()
     soft = jax.block_until_ready(model.sweep(soft_eyes))
     soft_s = time.perf_counter() - t0
-    if progress is not None:
-        progress(0, len(eyes))
-    t0 = time.perf_counter()
-    exact = exact_sweep(mesh, eyes, resolution=resolution, errors=errors, progress=progress)
-    exact_s = time.perf_counter() - t0
+    values = {k: np.asarray(soft[k], dtype=np.float64) for k in VERIFY_MEASURES}
+    seconds = {"build_s": float(build_s), "soft_first_call_s": first_s, "soft_sweep_s": soft_s}
+    return model, values, seconds
 
-    soft = {k: np.asarray(soft[k], dtype=np.float64) for k in VERIFY_MEASURES}
-    stats = {
+
+def compare(
+    soft: dict[str, np.ndarray], exact: dict[str, np.ndarray]
+) -> dict[str, dict[str, float]]:
+    """`agreement` of every measure of `VERIFY_MEASURES`, in report order."""
+    return {
         k: agreement(soft[k], exact[k], maximise=MAXIMISE[k], exact_error=exact.get(f"{k}_error"))
         for k in VERIFY_MEASURES
     }
-    n = len(eyes)
-    timings = {
-        "build_s": float(build_s),
-        "soft_first_call_s": first_s,
-        "soft_sweep_s": soft_s,
-        "exact_sweep_s": exact_s,
+
+
+def per_view(seconds: dict[str, float], n: int) -> dict[str, float]:
+    """The report's timings: ``seconds`` (`soft_sweep`'s and "exact_sweep_s") and the
+    compiled soft and the exact sweep's milliseconds per view, and their ratio."""
+    soft_s, exact_s = seconds["soft_sweep_s"], seconds["exact_sweep_s"]
+    return {
+        **seconds,
         "soft_ms_per_view": 1e3 * soft_s / n,
         "exact_ms_per_view": 1e3 * exact_s / n,
         "speedup_per_view": exact_s / soft_s if soft_s > 0 else float("inf"),
     }
+
+
+@renamed(distance_factor="distance")
+def verify(
+    mesh: Mesh | Any,
+    *,
+    model: Any = None,
+    views: int = 642,
+    kind: str = "fibonacci",
+    resolution: int | str | None = AUTO,
+    distance: float = 3.0,
+    errors: bool = True,
+    progress: bool | Callable | None = None,
+    **model_options: Any,
+) -> VerifyReport:
+    """Compare the soft model with the exact pass over ``views`` viewpoints.
+
+    Args:
+        mesh: a `Mesh` (or anything `load_mesh` takes).
+        model: a prebuilt `SoftModel` of ``mesh``; by default one is built (and timed) with
+            ``model_options``, whose distance and ``resolution`` default to this call's,
+            so that its masks and heuristic match the views compared.
+        views, kind: the viewpoint sphere (`sphere_points`); eyes at ``distance`` bounding
+            radii from the centre (``distance_factor``, its name before release 0.2, is
+            accepted too).
+        resolution: the exact pass's: ``"auto"`` (the default; None is the same) for
+            converged values, the heuristic from a 512² image; an integer for that item
+            buffer alone (`exact_sweep`).
+        errors: give the exact values their error estimates (``exact["<measure>_error"]``;
+            for an integer resolution this computes the converged values too).
+        progress: `vpq_jax._progress.reporter`'s: ``progress("exact", done, total)`` as the
+            exact sweep's views finish, first with ``done = 0`` as it starts (after the soft
+            model is built and swept), or True for a bar on stderr; a callable of two
+            arguments gets ``(done, total)``, as in earlier releases.
+        **model_options: passed to `SoftModel.build` (e.g. ``samples``, ``points``).
+    """
+    from .._exact._sweep import exact_sweep
+    from .._geometry._viewpoints import sphere_points, viewpoints
+
+    if not isinstance(mesh, Mesh):
+        mesh = load_mesh(mesh)
+    check_model(mesh, model, model_options)
+    resolution, side = _exact_resolution(resolution)
+    report = reporter(progress)
+    dirs = sphere_points(views, kind)
+    eyes = viewpoints(mesh, dirs, distance)
+    options = {"distance_factor": distance, "resolution": side, **model_options}
+    model, soft, seconds = soft_sweep(mesh, model, eyes, options)
+    n = len(eyes)
+    report("exact", 0, n)
+    t0 = time.perf_counter()
+    exact = exact_sweep(
+        mesh,
+        eyes,
+        resolution=resolution,
+        errors=errors,
+        progress=lambda done, total: report("exact", done, total),
+    )
+    seconds["exact_sweep_s"] = time.perf_counter() - t0
     return VerifyReport(
         mesh=mesh.name,
         faces=mesh.num_faces,
         views=n,
         kind=kind,
-        distance_factor=float(distance_factor),
+        distance_factor=float(distance),
         resolution=resolution,
         image_resolution=side,
         samples=int(model.sample_dirs.shape[0]),
         directions=np.asarray(dirs, dtype=np.float64),
         soft=soft,
         exact=exact,
-        stats=stats,
-        timings=timings,
+        stats=compare(soft, exact),
+        timings=per_view(seconds, n),
     )

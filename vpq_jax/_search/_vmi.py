@@ -26,12 +26,12 @@ from .._soft._model import SoftModel
 VMI_VIEWS = 162
 
 
-def reference_eyes(mesh_or_model, distance_factor: float) -> Float[np.ndarray, "n 3"]:
-    """The reference views of VMI: `VMI_VIEWS` icosphere directions at ``distance_factor``
+def reference_eyes(mesh_or_model, distance: float) -> Float[np.ndarray, "n 3"]:
+    """The reference views of VMI: `VMI_VIEWS` icosphere directions at ``distance``
     bounding radii."""
     center = np.asarray(mesh_or_model.center, np.float64)
     radius = float(mesh_or_model.radius)
-    return center + distance_factor * radius * sphere_points(VMI_VIEWS, "icosphere")
+    return center + distance * radius * sphere_points(VMI_VIEWS, "icosphere")
 
 
 @eqx.filter_jit
@@ -49,9 +49,9 @@ def _log(p: np.ndarray) -> np.ndarray:
     return np.log(np.where(p > 0, p, 1.0))
 
 
-def soft_model(model: SoftModel, distance_factor: float) -> SoftModel:
+def soft_model(model: SoftModel, distance: float) -> SoftModel:
     """``model`` with q replaced by its own soft p(z): its KL is the soft VMI."""
-    eyes = jnp.asarray(reference_eyes(model, distance_factor), model.center.dtype)
+    eyes = jnp.asarray(reference_eyes(model, distance), model.center.dtype)
     total = np.asarray(_soft_totals(model, eyes), np.float64)
     log_p = _log(total / total.sum())
     return eqx.tree_at(lambda m: m.log_q, model, jnp.asarray(log_p, model.log_q.dtype))
@@ -61,15 +61,15 @@ _EXACT: weakref.WeakKeyDictionary[Mesh, dict] = weakref.WeakKeyDictionary()
 
 
 def exact_reference(
-    mesh: Mesh, distance_factor: float, resolution: int | str = "auto"
+    mesh: Mesh, distance: float, resolution: int | str = "auto"
 ) -> Float[np.ndarray, " faces"]:
     """p(z) of the exact pass over the reference views (mesh face order) at ``resolution``
     (``"auto"``: converged solid angles, `exact_view`), cached per mesh."""
     cache = _EXACT.setdefault(mesh, {})
     res = resolution if isinstance(resolution, str) else int(resolution)
-    key = (round(float(distance_factor), 9), res)
+    key = (round(float(distance), 9), res)
     if key not in cache:
-        eyes = reference_eyes(mesh, distance_factor)
+        eyes = reference_eyes(mesh, distance)
         total = np.zeros(mesh.num_faces)
         for view in exact_views(mesh, eyes, resolution=resolution):
             total += view.solid_angles

@@ -568,10 +568,10 @@ def assemble(
     begin: _Starts,
     ends: _Ends,
     cands: _Candidates,
-    seconds: float,
+    t_start: float,
     timings: dict[str, float],
 ) -> BestView:
-    """The `BestView` of the stages' outputs."""
+    """The `BestView` of the stages' outputs (``t_start``: when the call began)."""
     win = cands.win
     eye = cands.eyes[win]
     rel = eye - mesh.center
@@ -600,7 +600,7 @@ def assemble(
         coarse_eyes=begin.eyes,
         coarse_values=begin.values,
         view=cands.views[win],
-        seconds=seconds,
+        seconds=time.perf_counter() - t_start,
         timings=timings,
     )
 
@@ -672,5 +672,4 @@ def best_view(
             cands, timings["rescore"] = timed(
                 rescore_ends, mesh, plan, begin, ends, rescore, resolution, exact_ready
             )
-        seconds = time.perf_counter() - t_start
-        return assemble(mesh, plan, begin, ends, cands, seconds, timings)
+        return assemble(mesh, plan, begin, ends, cands, t_start, timings)

@@ -97,7 +97,9 @@ STATUSES = (
 def status_names(results: optx.RESULTS) -> list[str]:
     """Readable names of a batch of optimistix statuses ("successful", "max_steps", ...),
     by optimistix's own elementwise comparison (``results == optx.RESULTS.successful``),
-    on host copies of the statuses: comparing jax arrays would compile a program."""
+    on host copies of the statuses: comparing jax arrays would compile a program (30-50
+    ms); on host copies the first comparison of each batch shape costs ~12 ms (equinox
+    returns a jax array), later ones 0.1 ms."""
     host = jax.tree.map(np.asarray, results)
     found = [(np.atleast_1d(np.asarray(host == status)), name) for status, name in STATUSES]
     names = np.full(found[0][0].shape, "failed", object)

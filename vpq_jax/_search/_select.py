@@ -10,6 +10,10 @@ together. Search values come from the soft model; the chosen views are re-scored
 A view that sees nothing has no distribution: it is left out of a mixture (as in
 `mixture_kl`), a candidate that sees nothing scores +inf, a faint one (under a pixel) the
 soft KL's penalty (`_soft.finish`), and a view whose exact view is empty is never chosen.
+
+`select_views` runs in stages: `check_select` (the arguments, `_Settings`),
+`candidate_pool`, `greedy` (one `next_picks` per view), `exact_curve`, `joint_views` (a
+`JointResult`) and `assemble` (the `Selection`).
 """
 
 from __future__ import annotations

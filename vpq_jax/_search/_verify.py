@@ -7,6 +7,9 @@ model order the views as the exact pass does?) and the regret of trusting it (ho
 worse, exactly, the soft model's best sample view is than the exact best, in % of the
 measure's range over the sphere). The exact values carry their own error estimates
 (``"<measure>_error"``), so a soft error can be told from the reference's.
+
+`verify`'s stages: `check_model`, `soft_sweep` (build and sweep, timed), the exact sweep,
+`compare` (`agreement` per measure) and `per_view` (the timings).
 """
 
 from __future__ import annotations

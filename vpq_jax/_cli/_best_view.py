@@ -71,7 +71,7 @@ def best_view(mesh, args: argparse.Namespace, model, tmp: str) -> dict[str, Any]
         os.path.join(tmp, "sphere.png"),
         f"{mesh.name}: best view search ({res.measure})",
     )
-    record = {"mesh": mesh.name, "faces": mesh.num_faces, **res.summary()}
+    record = {"mesh": mesh.name, "faces": mesh.num_faces, **res.to_dict()}
     write_json(tmp, "result.json", record)
     if args.json:  # stdout is the JSON document alone
         return record

@@ -171,7 +171,7 @@ def path_job(args: argparse.Namespace, *, keyframes, eyes) -> int:
     names = ["path.json", "path.png", "quality.png"]
     with staged(args.out) as tmp:
         _pictures(mesh, model, res, tmp, video, args)
-        record: dict[str, Any] = {"mesh": mesh.name, "faces": mesh.num_faces, **res.summary()}
+        record: dict[str, Any] = {"mesh": mesh.name, "faces": mesh.num_faces, **res.to_dict()}
         write_json(tmp, "path.json", record)
     if video is not None:
         names.append(f"path.{video}")

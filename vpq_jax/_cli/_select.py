@@ -63,7 +63,7 @@ def select(mesh, args: argparse.Namespace, model, tmp: str) -> dict[str, Any]:
     """View selection; writes views.png, kl_curve.png and selection.json into ``tmp``."""
     sel = _select(mesh, args, model)
     _pictures(mesh, args, sel, tmp)
-    record = {"mesh": mesh.name, "faces": mesh.num_faces, **sel.summary()}
+    record = {"mesh": mesh.name, "faces": mesh.num_faces, **sel.to_dict()}
     write_json(tmp, "selection.json", record)
     if args.json:  # stdout is the JSON document alone
         return record

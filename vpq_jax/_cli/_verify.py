@@ -61,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
 
     report = _verify(mesh, args)
     check_some_view_sees(report.exact["visible_faces"])
-    record = report.to_json()
+    record = report.to_dict()
     with staged(args.out) as tmp:
         plot_verify(report, os.path.join(tmp, "verify.png"), measure=args.measure)
         write_json(tmp, "verify.json", record)
@@ -104,7 +104,7 @@ def _verify(mesh, args: argparse.Namespace):
             views=args.views,
             kind=args.kind,
             resolution=args.resolution,
-            distance_factor=args.distance,  # keyword renamed in issue 16
+            distance=args.distance,
             progress=bar,
             **options,
         )

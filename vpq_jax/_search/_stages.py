@@ -14,6 +14,8 @@ from typing import TypeVar
 
 import jax
 
+from .._state import GC_PAUSE
+
 T = TypeVar("T")
 
 
@@ -39,11 +41,9 @@ class Background:
         self.calls = calls
 
     def __enter__(self) -> Background:
-        import gc
         import threading
 
-        self.gc = gc.isenabled()
-        gc.disable()
+        GC_PAUSE.begin()
         self.done = [threading.Event() for _ in self.calls]
         # JAX's configuration contexts are per thread: compile under the caller's x64
         # setting (`vpq batch` turns it off inside a process that may have it on), or the
@@ -72,8 +72,5 @@ class Background:
             done.wait()
 
     def __exit__(self, *exc) -> None:
-        import gc
-
         self.wait_all()
-        if self.gc:
-            gc.enable()
+        GC_PAUSE.end()

@@ -10,8 +10,6 @@ its ``log_q`` (`with_reference`) and the exact pass by `kl` against p(z).
 
 from __future__ import annotations
 
-import weakref
-
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -22,6 +20,7 @@ from .._exact._view import exact_views
 from .._geometry._mesh import Mesh
 from .._geometry._viewpoints import sphere_points
 from .._soft._model import SoftModel
+from .._state import PerObject
 
 VMI_VIEWS = 162
 
@@ -57,7 +56,7 @@ def soft_model(model: SoftModel, distance: float) -> SoftModel:
     return eqx.tree_at(lambda m: m.log_q, model, jnp.asarray(log_p, model.log_q.dtype))
 
 
-_EXACT: weakref.WeakKeyDictionary[Mesh, dict] = weakref.WeakKeyDictionary()
+_EXACT: PerObject[Mesh, dict] = PerObject()  # p(z) per (distance, resolution), per mesh
 
 
 def exact_reference(
@@ -65,7 +64,7 @@ def exact_reference(
 ) -> Float[np.ndarray, " faces"]:
     """p(z) of the exact pass over the reference views (mesh face order) at ``resolution``
     (``"auto"``: converged solid angles, `exact_view`), cached per mesh."""
-    cache = _EXACT.setdefault(mesh, {})
+    cache = _EXACT.get(mesh, lambda m: {})
     res = resolution if isinstance(resolution, str) else int(resolution)
     key = (round(float(distance), 9), res)
     if key not in cache:

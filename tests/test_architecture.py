@@ -12,6 +12,8 @@
 - Measure names are written as a tuple, set or list of string literals, or as the keys of
   a dict literal, only in the registry (`_measures/_registry.py`): everywhere else reads
   them from there.
+- Families are layers: a module imports only from its own family, from the foundation
+  modules at the top level, and from families of lower layers (`LAYERS`).
 - The lazy export table of `vpq_jax/__init__.py` and its `TYPE_CHECKING` imports agree.
 """
 
@@ -27,6 +29,19 @@ MAX_LINES = 80
 ALLOWED_ATTRS = {"_replace", "_asdict", "_fields", "_make", "_field_defaults"}
 MEASURE_NAMES = {"kl", "entropy", "entropy_background", "heuristic", "vmi"}
 KERNEL_MARK = "# whole-loop kernel:"
+# The families from the bottom up (README, "Architecture"). `_plot` draws arrays and reads
+# only the registry, so it sits low: results' `.plot()` methods call it.
+LAYERS = (
+    "_geometry",
+    "_measures",
+    "_plot",
+    "_exact",
+    "_soft",
+    "_search",
+    "_path",
+    "_batch",
+    "_cli",
+)
 
 
 def _files() -> list[Path]:
@@ -121,6 +136,24 @@ def _private(name: str) -> bool:
 def test_no_import_cycles():
     cycles = _cycles(_graph(_trees()))
     assert not cycles, "import cycles: " + "; ".join(" <-> ".join(c) for c in cycles)
+
+
+def _family(module: str) -> str:
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else ""
+
+
+def test_families_import_only_lower_layers():
+    found = []
+    for here, targets in _graph(_trees()).items():
+        a = _family(here)
+        for t in targets:
+            b = _family(t)
+            if a == b or b not in LAYERS or not a:  # same family, a foundation, the API
+                continue
+            if a not in LAYERS or LAYERS.index(b) > LAYERS.index(a):
+                found.append(f"{here} imports {t}")
+    assert not found, "imports against the layers:\n" + "\n".join(sorted(found))
 
 
 def test_no_private_names_across_modules():

@@ -245,7 +245,7 @@ def test_model_of_another_mesh(cube, two_boxes) -> None:
 
 @pytest.mark.parametrize("form", ["point", "exact"])
 def test_host_search_matches_the_jax_search(monkeypatch, form) -> None:
-    """The search with every face on the host (`_kernel_jax.model_sums`: numpy and the
+    """The search with every face on the host (`_host.model_sums`: numpy and the
     numba kernels, the default on CPU in float32) finds the same optimum as the pure JAX
     search (forced here by making the kernels unusable): a non-convex blob, all faces in
     the point form, then all in the exact form."""
@@ -257,7 +257,7 @@ def test_host_search_matches_the_jax_search(monkeypatch, form) -> None:
     model = vq.SoftModel.build(mesh, samples=642, form=form)
     assert model.n_exact == (0 if form == "point" else mesh.num_faces)
     got = vq.best_view(mesh, "kl", model=model, starts=8)
-    monkeypatch.setattr(vq.SoftModel, "_kernel_unusable", lambda self, eyes: "forced")
+    monkeypatch.setattr(vq.SoftModel, "host_unusable", lambda self, eyes=None: "forced")
     ref = vq.best_view(mesh, "kl", model=model, starts=8)
     np.testing.assert_allclose(got.start_eyes, ref.start_eyes)
     np.testing.assert_allclose(got.final_values, ref.final_values, rtol=1e-3, atol=1e-4)

@@ -188,19 +188,19 @@ def test_soft_kl_minimum_of_a_flat_mesh_is_not_edge_on(fan, fan_model):
 
 @pytest.mark.parametrize("el", [0.0, 1e-6, 1e-3, 0.5], ids=["edge-on", "1e-6", "1e-3", "0.5"])
 def test_soft_gradients_finite_at_empty_and_faint_views(fan, fan_model, el):
-    from vpq_jax._soft import _kernel_jax
+    from vpq_jax._soft._backend import _host
 
     eye = jnp.asarray(_eyes(fan, [el])[0], jnp.float32)
     for name in ("kl", "entropy", "entropy_background", "heuristic"):
         g = jax.grad(lambda e, n=name: fan_model.measure(e, n))(eye)
         assert np.all(np.isfinite(np.asarray(g))), name
-    token = _kernel_jax.register_model(fan_model)  # the host search's sums and derivatives
+    token = _host.register(fan_model)  # the host search's sums and derivatives
     c, r = fan_model.center, fan_model.radius
 
     def host_kl(e):
         local = (e - c) / r
         px, _ = _soft.pixel_scale(local, fan_model.resolution)
-        return _soft.finish(_kernel_jax.model_sums(token, local), ("kl", "entropy"), px)["kl"]
+        return _soft.finish(_host.model_sums(token, local), ("kl", "entropy"), px)["kl"]
 
     assert np.all(np.isfinite(np.asarray(jax.grad(host_kl)(eye))))
     assert (host_kl(eye) == np.inf) == (el == 0.0)

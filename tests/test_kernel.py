@@ -1,9 +1,10 @@
-"""The numba CPU kernels of the soft model (`vpq_jax._soft._kernel`, `vpq_jax._soft._host`)
-against JAX.
+"""The soft model's two backends (`vpq_jax._soft._backend`): the host's numba CPU kernels
+and the float32 JAX functions, put through the same checks against float64 JAX.
 
 Reference: the JAX functions of the same model built in float64 (`SoftModel.sweep`,
-backend="jax"), an independent evaluation of the same formula (the kernel has its own loops,
-its own log and exp from float bits and polynomials); they agree to float32 rounding.
+backend="jax"); for the host an independent evaluation of the same formula (the kernels
+have their own loops, their own log and exp from float bits and polynomials). Both agree
+with it to float32 rounding.
 """
 
 import jax
@@ -46,14 +47,15 @@ CASES = {  # mesh, form, width, closed (closed meshes skip back sides)
     # the degenerate faces' edges make the box and ball count as open
     "box and ball, auto form": (_mixed, "auto", 0.02, False),
     "torus, width 0": (_torus, "point", 0.0, True),
-    # the exact-form kernel (`_kernel_exact_numba`) alone, closed and open
+    # the exact-form kernel (`_numba_exact`) alone, closed and open
     "torus, closed, exact form": (_torus, "exact", 0.02, True),
     "open sphere, exact form": (_open_sphere, "exact", 0.02, False),
 }
 
 
+@pytest.mark.parametrize("backend", ["kernel", "jax"])
 @pytest.mark.parametrize("case", list(CASES))
-def test_kernel_sweep_matches_float64_jax_sweep(case):
+def test_sweep_matches_float64_jax_sweep(case, backend):
     make, form, width, closed = CASES[case]
     if case.startswith("box and ball"):
         with pytest.warns(vq.DegenerateFacesWarning, match="2"):
@@ -63,7 +65,7 @@ def test_kernel_sweep_matches_float64_jax_sweep(case):
     opts = dict(samples=162, points=6000, form=form, width=width)
     model = SoftModel.build(mesh, **opts)
     ref_model = SoftModel.build(mesh, dtype=jnp.float64, **opts)
-    assert model._kernel_unusable(jnp.zeros((1, 3), jnp.float32)) is None
+    assert model.host_unusable(jnp.zeros((1, 3), jnp.float32)) is None
     if form != "exact":
         assert model.num_faces - model.n_exact > 0  # the point kernel has faces to sum
     if form != "point":
@@ -73,7 +75,7 @@ def test_kernel_sweep_matches_float64_jax_sweep(case):
     dirs = rng.normal(size=(96, 3))
     dist = (1.6 + 3.0 * rng.random((96, 1))) * mesh.radius
     eyes = mesh.center + dist * dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
-    got = model.sweep(jnp.asarray(eyes, jnp.float32), backend="kernel")
+    got = model.sweep(jnp.asarray(eyes, jnp.float32), backend=backend)
     ref = ref_model.sweep(jnp.asarray(eyes, jnp.float64), backend="jax")
     for name in SOFT_MEASURES:
         g, r = np.asarray(got[name], np.float64), np.asarray(ref[name])
@@ -89,7 +91,7 @@ def test_auto_backend_falls_back_to_jax_when_traced():
     reasons = []
 
     def traced(e):
-        reasons.append(model._kernel_unusable(e))
+        reasons.append(model.host_unusable(e))
         return model.sweep(e, names=("kl",))["kl"]
 
     inside = jax.jit(traced)(eyes)
@@ -119,15 +121,16 @@ def test_kernel_backend_errors_name_the_reason():
     )
 
 
+@pytest.mark.parametrize("backend", ["host", "jax"])
 @pytest.mark.parametrize("case", list(CASES))
-def test_kernel_measures_and_derivatives_match_float64_jax(case):
-    """`SoftModel.kernel_measures` (the point-form sums by a callback into the kernel, with
-    its analytic derivatives by the eye and the interpolation weights as a custom JVP)
-    against the JAX measures of the float64 model: values, forward-mode Jacobians and
-    reverse-mode gradients, under jit and vmap."""
+def test_measures_and_derivatives_match_float64_jax(case, backend):
+    """The soft measures of each backend at one eye, as the searches and camera paths
+    optimise them: `SoftModel.host_measures` (every face on the host,
+    `_backend._host.model_sums`: the sample-view weights and their derivatives in numpy,
+    both kernels with their analytic derivatives, chained, as a callback with a custom JVP)
+    and `SoftModel.measures` in float32, against the JAX measures of the float64 model:
+    values, forward-mode Jacobians and reverse-mode gradients, under jit and vmap."""
     import equinox as eqx
-
-    from vpq_jax._soft import _kernel_jax
 
     make, form, width, closed = CASES[case]
     with __import__("warnings").catch_warnings():
@@ -136,12 +139,12 @@ def test_kernel_measures_and_derivatives_match_float64_jax(case):
     opts = dict(samples=162, points=6000, form=form, width=width)
     model = SoftModel.build(mesh, **opts)
     ref_model = SoftModel.build(mesh, dtype=jnp.float64, **opts)
-    token = _kernel_jax.register(model)
+    token = model.host_token()
     names = ("entropy", "entropy_background", "kl")
     coef = (0.3, 0.2, 1.0)
 
-    def f_kernel(e, m):
-        v = m.kernel_measures(e, token, names)
+    def f_backend(e, m):
+        v = m.host_measures(e, token, names) if backend == "host" else m.measures(e, names)
         return sum(c * v[n] for c, n in zip(coef, names, strict=True))
 
     def f_jax(e, m):
@@ -153,74 +156,23 @@ def test_kernel_measures_and_derivatives_match_float64_jax(case):
     dist = (1.8 + 2.5 * rng.random((12, 1))) * mesh.radius
     eyes = mesh.center + dist * dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
     e32, e64 = jnp.asarray(eyes, jnp.float32), jnp.asarray(eyes, jnp.float64)
-    val = eqx.filter_jit(jax.vmap(f_kernel, in_axes=(0, None)))(e32, model)
+    val = eqx.filter_jit(jax.vmap(f_backend, in_axes=(0, None)))(e32, model)
     # the float64 reference under jit as well (op by op it took most of the test's time)
     reference = eqx.filter_jit(jax.vmap(jax.value_and_grad(f_jax), in_axes=(0, None)))
     ref, ref_g = reference(e64, ref_model)
     ref_g = np.asarray(ref_g)
     np.testing.assert_allclose(np.asarray(val), np.asarray(ref), rtol=3e-5, atol=1e-5)
     # forward and reverse mode in one jitted program (one compilation instead of two)
-    both = jax.vmap(lambda e, m: (jax.jacfwd(f_kernel)(e, m), jax.grad(f_kernel)(e, m)), (0, None))
+    both = jax.vmap(
+        lambda e, m: (jax.jacfwd(f_backend)(e, m), jax.grad(f_backend)(e, m)), (0, None)
+    )
     jac, grad = eqx.filter_jit(both)(e32, model)
     scale = np.abs(ref_g).max()
     np.testing.assert_allclose(np.asarray(jac), ref_g, atol=2e-4 * scale)
     np.testing.assert_allclose(np.asarray(grad), ref_g, atol=2e-4 * scale)
-    with pytest.raises(ValueError, match="does not compute the heuristic"):
-        model.kernel_measures(e32[0], token, ("heuristic",))
-
-
-HOST_CASES = ["box and ball, auto form", "torus, closed, exact form", "open sphere, point form"]
-
-
-@pytest.mark.parametrize("case", HOST_CASES)
-def test_host_model_sums_and_derivatives_match_float64_jax(case):
-    """`_kernel_jax.model_sums` (every face on the host, `_host.HostModel`: the sample-view
-    weights and their derivatives in numpy, both kernels with their analytic derivatives,
-    chained; what `best_view`'s search optimises) against the JAX measures of the float64
-    model: values, forward-mode Jacobians and reverse-mode gradients, under jit and vmap."""
-    import equinox as eqx
-
-    from vpq_jax._soft import _kernel_jax
-    from vpq_jax._soft._model import finish, pixel_scale
-
-    make, form, width, closed = CASES[case]
-    with __import__("warnings").catch_warnings():
-        __import__("warnings").simplefilter("ignore", vq.DegenerateFacesWarning)
-        mesh = vq.load_mesh(make())
-    opts = dict(samples=162, points=6000, form=form, width=width)
-    model = SoftModel.build(mesh, **opts)
-    ref_model = SoftModel.build(mesh, dtype=jnp.float64, **opts)
-    token = _kernel_jax.register_model(model)
-    names = ("entropy", "entropy_background", "kl")
-    coef = (0.3, 0.2, 1.0)
-    center, radius = jnp.asarray(mesh.center, jnp.float32), jnp.float32(mesh.radius)
-
-    def f_host(e):
-        local = (e - center) / radius
-        px, _ = pixel_scale(local, model.resolution)
-        v = finish(_kernel_jax.model_sums(token, local), names, px)
-        return sum(c * v[n] for c, n in zip(coef, names, strict=True))
-
-    def f_jax(e, m):
-        v = m.measures(e, names)
-        return sum(c * v[n] for c, n in zip(coef, names, strict=True))
-
-    rng = np.random.default_rng(7)
-    dirs = rng.normal(size=(12, 3))
-    dist = (1.8 + 2.5 * rng.random((12, 1))) * mesh.radius
-    eyes = mesh.center + dist * dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
-    e32, e64 = jnp.asarray(eyes, jnp.float32), jnp.asarray(eyes, jnp.float64)
-    val = jax.jit(jax.vmap(f_host))(e32)
-    # the float64 reference under jit as well (op by op it took most of the test's time)
-    reference = eqx.filter_jit(jax.vmap(jax.value_and_grad(f_jax), in_axes=(0, None)))
-    ref, ref_g = reference(e64, ref_model)
-    ref_g = np.asarray(ref_g)
-    np.testing.assert_allclose(np.asarray(val), np.asarray(ref), rtol=3e-5, atol=1e-5)
-    # forward and reverse mode in one jitted program (one compilation instead of two)
-    jac, grad = jax.jit(jax.vmap(lambda e: (jax.jacfwd(f_host)(e), jax.grad(f_host)(e))))(e32)
-    scale = np.abs(ref_g).max()
-    np.testing.assert_allclose(np.asarray(jac), ref_g, atol=2e-4 * scale)
-    np.testing.assert_allclose(np.asarray(grad), ref_g, atol=2e-4 * scale)
+    if backend == "host":
+        with pytest.raises(ValueError, match="does not compute the heuristic"):
+            model.host_measures(e32[0], token, ("heuristic",))
 
 
 def test_models_sharing_arrays_get_their_own_host_model():
@@ -229,16 +181,16 @@ def test_models_sharing_arrays_get_their_own_host_model():
     then ran on the base model's KL)."""
     import equinox as eqx
 
-    from vpq_jax._soft import _kernel_jax
+    from vpq_jax._soft._backend import _host
 
     mesh = vq.load_mesh(_torus())
     model = SoftModel.build(mesh, samples=162, points=2000)
     other = eqx.tree_at(lambda m: m.log_q, model, 0.5 * model.log_q)
     assert other.front_masks is model.front_masks
-    t1, t2 = _kernel_jax.register_model(model), _kernel_jax.register_model(other)
-    assert t1 != t2 and _kernel_jax.register_model(model) == t1
+    t1, t2 = _host.register(model), _host.register(other)
+    assert t1 != t2 and _host.register(model) == t1
     e = np.array([[0.0, 0.5, 3.0]])
-    s1 = _kernel_jax.host_model(model).sums(e)[0]
-    s2 = _kernel_jax.host_model(other).sums(e)[0]
+    s1 = _host.host_model(model).sums(e)[0]
+    s2 = _host.host_model(other).sums(e)[0]
     np.testing.assert_allclose(s2[:2], s1[:2], rtol=1e-6)  # same solid angles
     np.testing.assert_allclose(s2[2], 0.5 * s1[2], rtol=1e-5)  # sum a log q, q -> q^0.5

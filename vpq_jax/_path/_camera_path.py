@@ -25,7 +25,6 @@ from .._geometry._mesh import Mesh, load_mesh
 from .._geometry._viewpoints import check_eye, sphere_points
 from .._search import _minimise
 from .._search._best_view import KERNEL_MIN_FACES, distance_bounds, model_for
-from .._soft import _kernel_jax
 from .._soft._model import SoftModel
 from . import _objective as po, _terms as pt
 from ._exact import exact_frames
@@ -277,9 +276,9 @@ def _optimise_path(
     note("normalise")
     t0 = time.perf_counter()
     point_faces = model.num_faces - model.n_exact
-    big = point_faces >= KERNEL_MIN_FACES and model._kernel_unusable(jnp.zeros((1, 3))) is None
+    big = point_faces >= KERNEL_MIN_FACES and model.host_unusable() is None
     best, spread, kl_spread = _normalisers(model, mesh, measure, mid, "auto" if big else "jax")
-    token = _kernel_jax.register(model) if big else None
+    token = model.host_token() if big else None
     scale = mid * mesh.radius
     u0 = (init_eyes - mesh.center) / scale
     steps0 = np.linalg.norm(np.diff(np.concatenate([u0, u0[:1]]) if closed else u0, axis=0), axis=1)

@@ -63,7 +63,7 @@ def frame_quality(model: SoftModel, eyes: Array, prob: PathProblem, token) -> Ar
     if token is None:
         vals = jax.vmap(lambda e: model.measures(e, names))(eyes)
     else:
-        vals = jax.vmap(lambda e: model.kernel_measures(e, token, names))(eyes)
+        vals = jax.vmap(lambda e: model.host_measures(e, token, names))(eyes)
     return prob.sign * vals[prob.measure]
 
 

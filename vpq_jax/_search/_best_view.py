@@ -6,7 +6,7 @@ re-scoring of the best candidates.
    a single start is not enough).
 2. All starts are optimised together (`jax.vmap`) with an optimistix minimiser on the
    pole-free parameterisation of `_minimise`. On CPU in float32 (the default) the sums over
-   faces and their derivatives come from the host (`_kernel_jax.model_sums`: numpy and the
+   faces and their derivatives come from the host (`_soft._backend._host.model_sums`: numpy and the
    numba kernels), so the compiled program is the optimiser alone, the same for every
    mesh; it is compiled in a thread while the coarse sweep runs. Elsewhere (GPU, float64,
    the heuristic's surrogate) the whole soft model is one JAX program.
@@ -39,7 +39,7 @@ from .._exact._view import ExactView, exact_view, renderer
 from .._geometry._mesh import Mesh, load_mesh
 from .._geometry._viewpoints import DEFAULT_DISTANCE_FACTOR, sphere_points
 from .._measures._formulas import kl
-from .._soft import _kernel_jax
+from .._soft._backend._host import model_sums
 from .._soft._model import DEFAULT_POINTS, SoftModel, finish, pixel_scale
 from . import _minimise, _vmi
 
@@ -51,9 +51,9 @@ MEASURES = ("kl", "entropy", "entropy_background", "heuristic", "vmi")
 # best of 642 exact views, better than it for KL; the build takes 5-8 s instead of 21 s.
 SEARCH_RAY_BUDGET = 40_000_000
 SEARCH_MIN_SAMPLES = 300
-# The camera path (`_path`) sums point-form faces in the CPU kernel (a host callback,
-# `_kernel_jax.point_sums`) only from this many of them: there it runs ~3x faster than XLA's
-# program (lucy: 0.7 against 2.2 s for 16 starts); below, the two run alike.
+# The camera path (`_path`) sums the faces on the host (a callback, `SoftModel.host_measures`)
+# only from this many point-form faces: there it runs ~3x faster than XLA's program (lucy:
+# 0.7 against 2.2 s for 16 starts); below, the two run alike.
 KERNEL_MIN_FACES = 20_000
 
 
@@ -186,7 +186,7 @@ def check_model(mesh: Mesh) -> None:
 def build_model(mesh: Mesh, distance: float = DEFAULT_DISTANCE_FACTOR) -> SoftModel:
     """The soft model `best_view` and `select_views` build by default (see
     `SEARCH_RAY_BUDGET`), with its occlusion masks sampled at ``distance`` radii."""
-    return SoftModel.build(mesh, samples=_search_samples(mesh), distance_factor=distance)
+    return SoftModel.build(mesh, samples=_search_samples(mesh), distance=distance)
 
 
 def model_for(mesh: Mesh, model: SoftModel | None, distance: float, note) -> SoftModel:
@@ -254,7 +254,7 @@ def _search_host(
     names: tuple[str, ...],
     max_steps: int,
 ):
-    """`_search` with the sums over faces on the host (`_kernel_jax.model_sums`, CPU,
+    """`_search` with the sums over faces on the host (`_host.model_sums`, CPU,
     float32): the program holds the optimiser and a few scalar operations, none of the
     mesh's arrays, so it compiles in ~1 s and serves every mesh (same starts and steps).
     ``resolution``: the model's (an array, so that it is no part of the program);
@@ -264,7 +264,7 @@ def _search_host(
         (b, c, tok, res), active = args
         e = _minimise.distance(y, b) * _minimise.direction(y)  # normalised frame
         px, _ = pixel_scale(e, res)
-        vals = finish(_kernel_jax.model_sums(tok, e, active), names, px)
+        vals = finish(model_sums(tok, e, active), names, px)
         return sum(c[i] * vals[n] for i, n in enumerate(names)) + _minimise.radial_penalty(y)
 
     args = (bounds, coef, token, resolution)
@@ -329,7 +329,7 @@ def soft_values(model: SoftModel, eyes: np.ndarray, name: str, pad: np.ndarray) 
     else together with rows of ``pad`` up to ``len(pad)`` eyes, so that the JAX sweep
     compiled for the coarse sweep is reused (no new shapes)."""
     n = len(eyes)
-    if model._kernel_unusable(jnp.zeros((1, 3))) is None:
+    if model.host_unusable() is None:
         return np.asarray(model.sweep(eyes, names=(name,))[name])
     batch = np.concatenate([eyes, pad[: max(len(pad) - n, 0)]])
     return np.asarray(model.sweep(batch, names=(name,))[name])[:n]
@@ -474,8 +474,8 @@ def best_view(
         names, coef = _program(name, sign)
         coef = jnp.asarray(coef, dtype)
         p = 4 if hi > lo else 3
-        host = smodel._kernel_unusable(jnp.zeros((1, 3))) is None and "heuristic" not in names
-        token = _kernel_jax.register_model(smodel) if host else None
+        host = smodel.host_unusable() is None and "heuristic" not in names
+        token = smodel.host_token() if host else None
         # compile the search and the exact scores while the coarse sweep runs (XLA compiles
         # without the GIL; the sweep is numba's); the calls below then find them compiled
         search_args = (smodel.center, smodel.radius, jnp.zeros((int(starts), p), dtype), bounds)

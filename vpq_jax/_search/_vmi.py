@@ -39,7 +39,7 @@ def _soft_totals(model: SoftModel, eyes: Array) -> Array:
     """sum_v a_z(v) over ``eyes`` (internal face order), one view at a time."""
 
     def body(total, e):
-        return total + model._internal(e), None
+        return total + model.internal_solid_angles(e), None
 
     zero = jnp.zeros(model.log_q.shape, model.log_q.dtype)
     return jax.lax.scan(body, zero, eyes)[0]

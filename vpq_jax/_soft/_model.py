@@ -15,6 +15,12 @@ sees (`_occlusion.side_masks` fills the entries a side could not be measured fro
 Build once on the host (`SoftModel.build`), then query with cheap jitted calls. The model
 is an `equinox.Module`: pass it as an argument to jitted functions (as `sweep` does) rather
 than closing over it, so that its arrays are not baked into the compiled program.
+
+Two backends evaluate it (`_backend`, chosen by `_backend._choose`): its own JAX functions
+(`measures`, `sweep(backend="jax")`: any device and dtype, gradients) and the host
+(`host_measures`, `sweep(backend="kernel")`: numpy and numba kernels on CPU in float32,
+with analytic derivatives); both reduce a view to the same sums over faces, which
+`_finish` turns into the measures.
 """
 
 from __future__ import annotations
@@ -27,21 +33,27 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int, UInt8
 
-from .._constants import tol
+from .._compat import renamed
 from .._geometry._mesh import Mesh, check_frame
 from .._geometry._viewpoints import DEFAULT_DISTANCE_FACTOR, sphere_points
 from .._measures._formulas import plogq, safe_normalise
+from .._measures._registry import SOFT_MEASURES, SOLID_ANGLE_MEASURES
 from .._memory import require_soft_build
-from . import _kernel, _kernel_jax
+from ._backend import _choose, _host, _jax
+from ._backend._choose import SWEEP_BACKENDS as SWEEP_BACKENDS
+from ._backend._layout import K
+from ._finish import (
+    faint_weight,
+    finish as finish,  # the measures' formulas, re-exported
+    finite_kl as finite_kl,
+    pixel_scale as pixel_scale,
+    sums_to_measures,
+)
 from ._occlusion import LEVELS, MaskBuilder, is_closed, sample_points, side_masks
 from ._solid_angle import FaceTable, facing_back, signed_solid_angles, smooth_abs, split_faces
 
-SOFT_MEASURES = ("entropy", "entropy_background", "kl", "heuristic")
-SWEEP_BACKENDS = ("auto", "jax", "kernel")
 DEFAULT_POINTS = 8192
 RAY_BUDGET = 130_000_000  # default samples x points
-FOUR_PI = 4.0 * np.pi
-LOG_FOUR_PI = float(np.log(FOUR_PI))  # a Python float: weakly typed in JAX
 
 
 class SoftModel(eqx.Module):
@@ -78,7 +90,7 @@ class SoftModel(eqx.Module):
         *,
         samples: int | None = None,
         points: int | None = None,
-        k: int = 6,
+        k: int = K,
         width: float = 0.02,
         dtype=jnp.float32,
         threads: int = 2,
@@ -100,16 +112,17 @@ class SoftModel(eqx.Module):
         return int(samples), count
 
     @staticmethod
+    @renamed(distance_factor="distance")
     def build(
         mesh: Mesh,
         *,
         samples: int | None = None,
         points: int | None = None,
-        k: int = 6,
+        k: int = K,
         kappa: float | None = None,
         form: str = "auto",
         width: float = 0.02,
-        distance_factor: float = DEFAULT_DISTANCE_FACTOR,
+        distance: float = DEFAULT_DISTANCE_FACTOR,
         resolution: int = 512,
         seed: int = 0,
         dtype=jnp.float32,
@@ -127,14 +140,16 @@ class SoftModel(eqx.Module):
                 time and mask memory (M x F bytes per face side) linearly.
             points: surface sample points for the masks (default max(F, 8192)); at least
                 one per non-degenerate face, the rest area-weighted.
-            k: sample directions interpolated per eye.
+            k: sample directions interpolated per eye (default `_backend._layout.K` = 6,
+                the number the host backend's kernels interpolate).
             kappa: von Mises-Fisher concentration; default 2 / s^2 with s the mean
                 spacing of the sample directions, so the kernel's scale is one spacing.
             form: "exact" (triangle solid angle), "point" (A cos / d^2 at the centroid) or
                 "auto" (exact for faces wider than `AUTO_EXACT_EXTENT` bounding radii,
                 point for the rest, whose relative error is then ~1e-6).
             width: width of the edge-on smoothing of |Omega|, in units of cos(theta).
-            distance_factor: sample eyes at ``center + distance_factor * radius * d``.
+            distance: sample eyes at ``center + distance * radius * d`` (old spelling
+                ``distance_factor=``, accepted for one release).
             resolution: image side the soft heuristic imitates (pixels).
             seed: seed of the surface sample points.
             dtype: float32 (default) or float64 (needs ``jax_enable_x64``).
@@ -149,17 +164,8 @@ class SoftModel(eqx.Module):
         dirs = sample_directions(int(samples))
         if kappa is None:
             kappa = 2.0 / (4.0 * np.pi / samples)
-        pts, owner = sample_points(mesh, count, seed)
         closed = is_closed(mesh)
-        builder = MaskBuilder(mesh, pts, owner, closed)
-        vis, facing = builder.masks(distance_factor * dirs, threads=threads)
-        # the k-neighbourhood spans ~1.5 sample spacings; moving an eye at distance D by an
-        # angle a changes n . (E - c) by at most D a
-        reach = 1.5 * distance_factor * np.sqrt(4 * np.pi / len(dirs))
-        front_m, back_m = side_masks(vis[:, order], facing[:, order], closed, reach)
-        del vis, facing
-        if back_m is None:
-            back_m = np.zeros((len(dirs), 0), dtype=np.uint8)
+        front_m, back_m = _side_masks(mesh, dirs, order, closed, count, seed, distance, threads)
         q = mesh.face_areas / mesh.face_areas.sum()
         log_q = np.log(np.where(q > 0, q, 1.0))
         return SoftModel(
@@ -189,21 +195,6 @@ class SoftModel(eqx.Module):
         if self.width == 0:
             return jnp.abs(omega)
         return smooth_abs(omega, inv_scale * (1.0 / self.width))
-
-    def kernel_rows(self) -> tuple[Array, ...]:
-        """The (point faces,) rows nx, ny, nz, cx, cy, cz, inv_nn, log_q the CPU kernel
-        reads (`_kernel.point_sums`)."""
-        t = self.point_faces
-        return (
-            t.n[0],
-            t.n[1],
-            t.n[2],
-            t.c[0],
-            t.c[1],
-            t.c[2],
-            t.inv_nn,
-            self.log_q[self.n_exact :],
-        )
 
     @property
     def num_faces(self) -> int:
@@ -267,8 +258,11 @@ class SoftModel(eqx.Module):
             out.append(self._magnitude(omega, inv_scale) * vis)
         return out
 
-    def _internal(self, eye: Float[Array, "3"], visibility: Array | None = None) -> Array:
-        """Soft solid angles in the internal face order."""
+    def internal_solid_angles(
+        self, eye: Float[Array, "3"], visibility: Array | None = None
+    ) -> Float[Array, " faces"]:
+        """Soft solid angles in the internal face order (`order`); ``visibility`` in that
+        order too (see `solid_angles`)."""
         return jnp.concatenate(self._parts(eye, visibility))
 
     def distribution(self, eye: Float[Array, "3"]) -> tuple[Array, Array]:
@@ -276,7 +270,7 @@ class SoftModel(eqx.Module):
         internal order (zeros for a view that sees nothing), and what `finish` adds to the
         KL for its faintness, -log w (0 unless the view is faint, +inf if it is empty).
         The mixture KL of view selection is built from these."""
-        a = self._internal(eye)
+        a = self.internal_solid_angles(eye)
         s0 = a.sum()
         px, _ = self._pixel_scale(eye)
         penalty = jnp.where(s0 > 0, -jnp.log(faint_weight(s0, px)), jnp.inf)
@@ -314,7 +308,7 @@ class SoftModel(eqx.Module):
         `jax.lax.stop_gradient`.
         """
         vis = None if visibility is None else jnp.asarray(visibility)[self.order]
-        return self._internal(eye, vis)[self.inverse]
+        return self.internal_solid_angles(eye, vis)[self.inverse]
 
     def measures(
         self, eye: Float[Array, "3"], names: tuple[str, ...] = SOFT_MEASURES
@@ -324,24 +318,37 @@ class SoftModel(eqx.Module):
         _check_names(names)
         groups = self._groups()
         sums = self._sums(eye, self._parts(eye, groups=groups), groups, "heuristic" in names)
-        return self._finish(eye, sums, names)
+        return sums_to_measures(sums, names, self.local(eye), self.resolution, self.valid.sum())
 
-    def kernel_measures(
-        self, eye: Float[Array, "3"], token: Array, names: tuple[str, ...] = ("entropy", "kl")
+    def host_measures(
+        self,
+        eye: Float[Array, "3"],
+        token: Array,
+        names: tuple[str, ...] = SOLID_ANGLE_MEASURES,
     ) -> dict[str, Float[Array, ""]]:
-        """`measures` with the point-form faces summed by the CPU kernel through a callback
-        with analytic derivatives (`_kernel_jax`; ``token = _kernel_jax.register(model)``,
-        taken outside jit): jit, vmap, grad and forward mode work, on CPU in float32 with
-        k = 6 only (see `_kernel_unusable`); no heuristic."""
+        """`measures` with the sums over faces on the host (`_backend._host.model_sums`:
+        numpy and the numba kernels, with their analytic derivatives; ``token`` from
+        `host_token`, taken outside jit): jit, vmap, grad and forward mode work, and the
+        program holds none of the per-face work. CPU, float32 and k = 6 only (see
+        `host_unusable`); no heuristic."""
         if "heuristic" in names:
-            raise ValueError("kernel_measures does not compute the heuristic; use measures")
+            raise ValueError("host_measures does not compute the heuristic; use measures")
         _check_names(names)
-        groups = self._groups()[:1]
-        idx, w = self._weights(eye)
-        sums = self._sums(eye, self._parts(eye, groups=groups), groups, False)
-        point = _kernel_jax.point_sums(self, token, self.local(eye), idx, w)
-        sums = sums + jnp.concatenate([point, jnp.zeros((1,), point.dtype)])
-        return self._finish(eye, sums, names)
+        e = self.local(eye)
+        sums = _host.model_sums(token, e)
+        return sums_to_measures(sums, names, e, self.resolution, self.valid.sum())
+
+    def host_token(self) -> Array:
+        """The token (an int32 scalar) naming this model in the host backend's registry
+        (`_backend._host.register`), for `host_measures` and `_host.model_sums`; call it
+        outside jit."""
+        return _host.register(self)
+
+    def host_unusable(self, eyes: Array | None = None) -> str | None:
+        """Why the host backend cannot evaluate this model (at ``eyes``), or None if it can
+        (`_backend._choose.host_unusable`: CPU arrays, float32, k = 6, numba installed,
+        nothing traced)."""
+        return _choose.host_unusable(self, eyes)
 
     def _pixel_scale(self, eye: Float[Array, "3"]) -> tuple[Array, Array]:
         """`pixel_scale` at ``eye`` (world)."""
@@ -369,16 +376,6 @@ class SoftModel(eqx.Module):
             s3 = sum((((1.0 - jnp.exp(-a * px)) * self.valid[c]).sum() for a, c in pairs), zero)
         return jnp.stack([s0, s1, s2, s3])
 
-    def _finish(
-        self, eye: Float[Array, "3"], sums: Float[Array, "4"], names: tuple[str, ...]
-    ) -> dict[str, Float[Array, ""]]:
-        """The measures ``names`` from the sums of `_sums`."""
-        px, omega_img = self._pixel_scale(eye)
-        out = finish(sums[:3], tuple(n for n in names if n != "heuristic"), px)
-        if "heuristic" in names:
-            out["heuristic"] = finish_heuristic(sums, self.valid.sum(), omega_img)
-        return {k: out[k] for k in names}
-
     def measure(self, eye: Float[Array, "3"], name: str = "kl") -> Float[Array, ""]:
         """One soft measure at ``eye``: "kl", "entropy", "entropy_background" or "heuristic"."""
         if name not in SOFT_MEASURES:
@@ -397,11 +394,12 @@ class SoftModel(eqx.Module):
 
         backend: "jax" runs the jitted JAX functions (`jax.lax.map` over batches of
         ``batch_size`` views; any device and dtype); "kernel" computes the sums over faces
-        on the host (`vpq_jax._soft._host`: numpy and the numba CPU kernels of `_kernel`, the
-        same formulas, ~2x faster on CPU, forward only, and no per-mesh XLA program to
-        compile); "auto" (default) takes the kernel wherever it applies (arrays on CPU,
-        float32, k = 6, numba importable, eyes not traced) and JAX otherwise. The two
-        agree to float32 rounding (tests/test_kernel.py).
+        on the host (`_backend._host`: numpy and the numba CPU kernels, the same formulas,
+        ~2x faster on CPU, forward only, and no per-mesh XLA program to compile); "auto"
+        (default) takes the kernel wherever it applies (arrays on CPU, float32, k = 6,
+        numba importable, eyes not traced: `host_unusable`) and JAX otherwise. The two
+        agree to float32 rounding (tests/test_kernel.py). The choice is
+        `_backend._choose.sweep_backend`'s.
         """
         if not isinstance(eyes, jax.core.Tracer):
             eyes = np.asarray(eyes, self.center.dtype)  # checked on the host: no programs
@@ -413,101 +411,9 @@ class SoftModel(eqx.Module):
             raise ValueError(f"eyes must have shape (views, 3), got {eyes.shape}")
         names = tuple(names)
         _check_names(names)
-        if backend not in SWEEP_BACKENDS:
-            raise ValueError(f"unknown sweep backend {backend!r}: use one of {SWEEP_BACKENDS}")
-        if backend == "jax":
-            return _sweep(self, eyes, int(batch_size), names)
-        reason = self._kernel_unusable(eyes)
-        if reason is None:
-            return _kernel_sweep(self, eyes, names)
-        if backend == "kernel":
-            raise ValueError(f"backend='kernel' cannot be used here: {reason}")
-        return _sweep(self, eyes, int(batch_size), names)
-
-    def _kernel_unusable(self, eyes: Array) -> str | None:
-        """Why the CPU kernel cannot run this sweep, or None if it can."""
-        if any(isinstance(x, jax.core.Tracer) for x in (eyes, self.log_q)):
-            return "the eyes or the model are traced (inside jit, vmap or grad)"
-        if self.log_q.dtype != jnp.float32:
-            return f"the model is {self.log_q.dtype} (the kernel is float32)"
-        if self.k != 6:
-            return f"the model interpolates k = {self.k} sample views (the kernel does 6)"
-        platforms = {d.platform for d in self.log_q.devices()}
-        if platforms != {"cpu"}:
-            return f"the model's arrays are on {sorted(platforms)}, not the CPU"
-        if not _kernel.available():
-            return "numba is not installed"
-        return None
-
-
-def finish(
-    sums: Float[Array, "3 ..."], names: tuple[str, ...], px: Array, xp=jnp
-) -> dict[str, Array]:
-    """Entropy, KL and entropy with background (those in ``names``) from the sums over faces
-    s0 = sum a_i, s1 = sum a_i log a_i and s2 = sum a_i log q_i: with p_i = a_i / s0,
-    H = log s0 - s1 / s0, KL = s1 / s0 - log s0 - s2 / s0; with a_0 = 4 pi - s0 over 4 pi,
-    H_0 = log 4 pi - (s1 + a_0 log a_0) / 4 pi. ``px``: pixels per steradian of the image
-    the model imitates (`pixel_scale`). ``xp``: `jax.numpy` (default), or `numpy` for sums
-    computed on the host (no XLA program to compile).
-
-    A view that sees nothing (s0 = 0) has the empty-view values H = H_0 = 0, KL = +inf.
-    So that the soft measures reach them continuously (an edge-on view of a flat mesh must
-    not be rewarded), a view expected to cover n = s0 px < 1 pixel (`tol.faint_view`) is
-    faded: H is multiplied by w = n (2 - n) and KL raised by -log w, both C^1 at n = 1, so
-    H -> 0 and KL -> +inf as n -> 0 (H_0 -> 0 by itself). Gradients are finite everywhere
-    (double `where`; n is floored at `tol.faint_floor` inside the fade)."""
-    s0, s1, s2 = sums[0], sums[1], sums[2]
-    ok = s0 > 0
-    s0s = xp.where(ok, s0, 1.0)
-    log_s0 = xp.log(s0s)
-    w = faint_weight(s0, px, xp)
-    out = {}
-    if "entropy" in names:
-        out["entropy"] = xp.where(ok, w * (log_s0 - s1 / s0s), 0.0)
-    if "kl" in names:
-        out["kl"] = xp.where(ok, s1 / s0s - log_s0 - s2 / s0s - xp.log(w), xp.inf)
-    if "entropy_background" in names:
-        a0 = xp.maximum(FOUR_PI - s0, 0.0)
-        seen = a0 > 0
-        a0_log_a0 = xp.where(seen, a0 * xp.log(xp.where(seen, a0, 1.0)), 0.0)  # plogq
-        h0 = LOG_FOUR_PI - (s1 + a0_log_a0) / FOUR_PI  # >= 0 but for rounding
-        out["entropy_background"] = xp.where(ok, xp.maximum(h0, 0.0), 0.0)
-    return out
-
-
-def finish_heuristic(sums: Float[Array, "4 ..."], valid: Array, omega_img: Array, xp=jnp):
-    """The soft heuristic (Eq. 1: fraction of the faces seen + projected area / image
-    area) from the sums s0 and s3 (`SoftModel._sums`), ``valid`` non-degenerate faces and
-    the image's solid angle; 0 for a view that sees nothing (s0 = 0; the CPU kernels'
-    floor of a_i at 1e-30 leaves s3 ~ 1e-24 there)."""
-    value = sums[3] / valid + sums[0] / omega_img
-    return xp.where(sums[0] > 0, value, 0.0)
-
-
-def faint_weight(s0: Array, px: Array, xp=jnp) -> Array:
-    """The fade w of `finish` for a view of total soft solid angle ``s0`` and ``px`` pixels
-    per steradian: w = n (2 - n) for n = s0 px / `tol.faint_view` below 1 (n floored at
-    `tol.faint_floor`), else 1; also 1 where s0 = 0 (the empty view is the caller's)."""
-    n = xp.clip(s0 * px, tol.faint_floor, tol.faint_view) / tol.faint_view
-    return xp.where(s0 > 0, n * (2.0 - n), 1.0)
-
-
-def finite_kl(kl: Array) -> Array:
-    """``kl`` with +inf (a view, or set of views, that sees nothing) replaced by the fade's
-    largest penalty, -log w at `tol.faint_floor` pixels (~45 nats): for objectives that add
-    up views and must stay finite (one edge-on keyframe must not make a camera path's
-    objective infinite). The gradient there is 0, as at the empty view itself."""
-    n = tol.faint_floor / tol.faint_view
-    return jnp.where(jnp.isfinite(kl), kl, -float(np.log(n * (2.0 - n))))
-
-
-def pixel_scale(e: Float[Array, "*views 3"], resolution, xp=jnp) -> tuple[Array, Array]:
-    """(pixels per steradian, image solid angle) of the image the soft heuristic and the
-    fade of `finish` imitate: ``resolution``^2 pixels fitting the bounding sphere from the
-    normalised eye ``e``, Omega_img = 4 asin(1 / |e|^2)."""
-    ee = (e * e).sum(axis=-1)
-    omega_img = 4.0 * xp.arcsin(xp.minimum(1.0 / ee, 1.0))
-    return resolution**2 / omega_img, omega_img
+        if _choose.sweep_backend(self, eyes, backend) == "host":
+            return _host.sweep(self, eyes, names)
+        return _jax.sweep(self, eyes, int(batch_size), names)
 
 
 def sample_directions(m: int) -> Float[np.ndarray, "m 3"]:
@@ -527,31 +433,36 @@ def _point_count(mesh: Mesh, points: int | None) -> int:
     return max(mesh.num_faces, DEFAULT_POINTS) if points is None else int(points)
 
 
+def _side_masks(
+    mesh: Mesh,
+    dirs: Float[np.ndarray, "samples 3"],
+    order: Int[np.ndarray, " faces"],
+    closed: bool,
+    count: int,
+    seed: int,
+    distance: float,
+    threads: int,
+) -> tuple[UInt8[np.ndarray, "samples faces"], UInt8[np.ndarray, "samples faces_or_0"]]:
+    """The front and back masks of `SoftModel.build` (columns in the internal ``order``; no
+    back columns for a ``closed`` mesh) from ``count`` surface points seen from the sample
+    eyes ``center + distance * radius * dirs``."""
+    pts, owner = sample_points(mesh, count, seed)
+    builder = MaskBuilder(mesh, pts, owner, closed)
+    vis, facing = builder.masks(distance * dirs, threads=threads)
+    # the k-neighbourhood spans ~1.5 sample spacings; moving an eye at distance D by an
+    # angle a changes n . (E - c) by at most D a
+    reach = 1.5 * distance * np.sqrt(4 * np.pi / len(dirs))
+    front_m, back_m = side_masks(vis[:, order], facing[:, order], closed, reach)
+    del vis, facing
+    if back_m is None:
+        back_m = np.zeros((len(dirs), 0), dtype=np.uint8)
+    return front_m, back_m
+
+
 def _check_names(names: tuple[str, ...]) -> None:
     bad = [n for n in names if n not in SOFT_MEASURES]
     if bad or not names:
         raise ValueError(f"unknown measure(s) {bad}: use names from {SOFT_MEASURES}")
-
-
-def _kernel_sweep(model: SoftModel, eyes: Array, names: tuple[str, ...]) -> dict[str, Array]:
-    """`SoftModel.sweep` on the host (`_host.HostModel`: numpy and the numba kernels; the
-    measures from the sums by `finish` in numpy): no XLA program is compiled or run."""
-    host = _kernel_jax.host_model(model)
-    c, r = np.asarray(model.center, np.float64), float(model.radius)
-    e = (np.asarray(eyes, np.float64) - c) / r
-    px, omega_img = pixel_scale(e, model.resolution, xp=np)
-    sums = host.sums(e, px if "heuristic" in names else None).astype(np.float64).T
-    out = finish(sums[:3], names, px, xp=np)
-    if "heuristic" in names:
-        out["heuristic"] = finish_heuristic(sums, host.valid.sum(), omega_img, xp=np)
-    return {k: jnp.asarray(out[k], model.center.dtype) for k in names}
-
-
-@eqx.filter_jit
-def _sweep(
-    model: SoftModel, eyes: Array, batch_size: int, names: tuple[str, ...]
-) -> dict[str, Array]:
-    return jax.lax.map(lambda e: model.measures(e, names), eyes, batch_size=batch_size)
 
 
 def exact_visibility(

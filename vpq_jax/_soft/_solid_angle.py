@@ -94,7 +94,7 @@ class FaceTable(eqx.Module):
 
 # atan(t) = t + t^3 Q(t^2) on [-1, 1]: Q fitted here (weighted least squares towards minimax
 # relative error, the coefficient of t fixed at 1); float32 relative error <= 2e-7.
-_ATAN_Q = (
+ATAN_Q = (
     -0.33332391,
     0.19974212,
     -0.14041312,
@@ -108,8 +108,8 @@ _ATAN_Q = (
 def _atan_unit(t: Array) -> Array:
     """atan(t) for |t| <= 1 by a polynomial: no branches, no divisions."""
     z = t * t
-    q = _ATAN_Q[-1]
-    for c in _ATAN_Q[-2::-1]:
+    q = ATAN_Q[-1]
+    for c in ATAN_Q[-2::-1]:
         q = q * z + c
     return t + t * z * q
 

@@ -3,20 +3,24 @@ from numpy and the numba kernels, with no per-face XLA program.
 
 `HostModel.sums(eyes)` gives, per eye (normalised frame), the sums s0 = sum a_i,
 s1 = sum a_i log a_i, s2 = sum a_i log q_i and s3 (the heuristic's, when pixel scales are
-given) that `SoftModel._finish` turns into the measures; `HostModel.sums_grad(eyes)` gives
-s0..s2 and d s_k / d e. It computes what `SoftModel._parts` computes:
+given) that `_finish.sums_to_measures` turns into the measures; `HostModel.sums_grad(eyes)`
+gives s0..s2 and d s_k / d e. It computes what `SoftModel._parts` computes:
 
-* the k = 6 sample views nearest the eye and their weights (`SoftModel._weights`), and the
-  weights' derivatives by the eye, in numpy (`weights`);
-* the exact-form faces in `_kernel_exact_numba`, the point-form faces in `_kernel_numba`;
-  each returns its sums' derivatives by the eye and by the weights, chained here.
+* the k = `_layout.K` sample views nearest the eye and their weights
+  (`SoftModel._weights`), and the weights' derivatives by the eye, in numpy (`weights`);
+* the exact-form faces in `_numba_exact`, the point-form faces in `_numba_point`; each
+  returns its sums' derivatives by the eye and by the weights (`_layout`), chained here.
 
 Why: XLA on CPU spent 2-5 s compiling the per-face programs of every new mesh (their
 shapes differ), which dominated a `best_view` call. With the faces on the host, the
 gradient search compiles one small program (the optimiser around a callback,
-`_kernel_jax.model_sums`) that does not depend on the mesh, and the sweeps compile nothing.
-CPU, float32 and k = 6 only (`SoftModel._kernel_unusable` says when it cannot be used);
-the JAX functions remain the reference and the path for other devices and float64.
+`_host.model_sums`) that does not depend on the mesh, and the sweeps compile nothing.
+CPU, float32 and k = 6 only (`_choose.host_unusable` says when it cannot be used); the JAX
+functions remain the reference and the backend for other devices and float64.
+
+The kernels share their per-face helpers (`_numba_shared`: the masks' interpolation, the
+side seen, s1 and the 27 derivative accumulators), inlined into each loop at no measured
+cost (figures in `_numba_shared`).
 """
 
 from __future__ import annotations
@@ -26,10 +30,8 @@ import dataclasses
 import numpy as np
 from jaxtyping import Float, Int
 
-from . import _kernel
-from ._occlusion import LEVELS
-
-K = 6  # sample views interpolated per eye (the kernels' fixed k)
+from .._occlusion import LEVELS
+from ._layout import D_EYE, D_WEIGHTS, GRAD_SIZE, SUMS, K, exact_rows, inv_width, point_rows
 
 
 def weights(
@@ -67,107 +69,88 @@ def weights(
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class HostModel:
-    """Host (numpy) views of a `SoftModel`'s arrays, for the kernels."""
+    """Host (numpy) views of a `SoftModel`'s arrays, in the dtypes and layout the numba
+    kernels were compiled for."""
 
-    exact_rows: tuple[np.ndarray, ...]  # 18 (exact faces,) rows, `_kernel_exact_numba`
-    point_rows: tuple[np.ndarray, ...]  # 8 (point faces,) rows, `SoftModel.kernel_rows`
+    exact_rows: tuple[np.ndarray, ...]  # 18 (exact faces,) rows, `_layout.exact_rows`
+    point_rows: tuple[np.ndarray, ...]  # 8 (point faces,) rows, `_layout.point_rows`
     front: np.ndarray
-    back: np.ndarray
+    back: np.ndarray  # the front masks again for a closed mesh (not read there)
     valid: np.ndarray
     dirs: np.ndarray  # (samples, 3) float64
     kappa: float
     closed: bool
-    width: float
+    inv_width: np.float32  # `_layout.inv_width`
     n_exact: int
 
     @staticmethod
     def of(model) -> HostModel:
-        t = model.exact_faces
-        ne = model.n_exact
-        host = [np.asarray(a) for a in (t.v, t.n, t.d, t.c, t.inv_nn, model.log_q)]
-        v, n, d, c, inv_nn, log_q = host  # numpy before slicing: no XLA programs
-        exact_rows = (*v, *n, d, *c, inv_nn, log_q[:ne])
-        f32 = np.float32
+        """The host views of ``model`` (a `SoftModel`; `np.asarray` of a CPU array is a
+        view, so only the float32 rows are copies)."""
+        front = np.ascontiguousarray(np.asarray(model.front_masks))
         return HostModel(
-            exact_rows=tuple(np.ascontiguousarray(np.asarray(r), f32) for r in exact_rows),
-            point_rows=tuple(np.ascontiguousarray(r, f32) for r in _point_rows(model)),
-            front=np.ascontiguousarray(np.asarray(model.front_masks)),
-            back=np.ascontiguousarray(
-                np.asarray(model.front_masks if model.closed else model.back_masks)
-            ),
-            valid=np.ascontiguousarray(np.asarray(model.valid), f32),
+            exact_rows=exact_rows(model),
+            point_rows=point_rows(model),
+            front=front,
+            back=front if model.closed else np.ascontiguousarray(np.asarray(model.back_masks)),
+            valid=np.ascontiguousarray(np.asarray(model.valid), np.float32),
             dirs=np.asarray(model.sample_dirs, np.float64),
             kappa=float(model.kappa),
             closed=bool(model.closed),
-            width=float(model.width),
-            n_exact=int(ne),
+            inv_width=inv_width(model.width),
+            n_exact=int(model.n_exact),
         )
 
     @property
     def n_point(self) -> int:
         return int(self.point_rows[0].shape[0])
 
-    def _inv_width(self) -> np.float32:
-        # as `_kernel._kernel_args`: width 0 is the plain |omega|
-        return np.float32(1e30) if self.width == 0 else np.float32(1.0 / self.width)
+    def _groups(self) -> tuple:
+        """(kernel module, its arguments after (eyes, idx, w), the faces' valid flags) of
+        the face groups that have faces: the exact form's, then the point form's."""
+        from . import _numba_exact, _numba_point
+
+        ne, masks = self.n_exact, (self.front, self.back)
+        out = []
+        if ne:
+            args = (self.exact_rows, *masks, self.closed, self.inv_width)
+            out.append((_numba_exact, args, self.valid[:ne]))
+        if self.n_point:
+            args = (self.point_rows, *masks, ne, self.closed, self.inv_width)
+            out.append((_numba_point, args, self.valid[ne:]))
+        return tuple(out)
 
     def sums(
         self, eyes: Float[np.ndarray, "views 3"], scales: Float[np.ndarray, " views"] | None = None
     ) -> Float[np.ndarray, "views 4"]:
         """(s0, s1, s2, s3) per eye (normalised frame); s3 only where ``scales`` (the
         heuristic's pixels per steradian) is given and positive, else 0."""
-        from . import _kernel_exact_numba
-
         eyes = np.array(eyes, np.float32)  # a writable copy: one numba signature
         n = len(eyes)
-        scales = np.zeros(n, np.float32) if scales is None else np.asarray(scales, np.float32)
+        scales = np.zeros(n, np.float32) if scales is None else scales
+        scales = np.ascontiguousarray(scales, np.float32)
         idx, w, _ = weights(self.dirs, self.kappa, eyes)
         out = np.zeros((n, 4), np.float32)
-        if self.n_exact:
+        for kernel, args, valid in self._groups():
             part = np.zeros((n, 4), np.float32)
-            _kernel_exact_numba.views(
-                eyes, idx, w, self.exact_rows, self.front, self.back, self.closed,
-                self._inv_width(), scales, self.valid[: self.n_exact], part, _threads(),
-            )  # fmt: skip
+            kernel.views(eyes, idx, w, *args, scales, valid, part, _threads())
             out += part
-        if self.n_point:
-            out += _kernel.point_sums(
-                eyes, idx, w, self.point_rows, self.front, self.back, self.n_exact,
-                self.closed, self.width, scales, self.valid[self.n_exact :],
-            )  # fmt: skip
         return out
 
     def sums_grad(self, eyes: Float[np.ndarray, "views 3"]) -> Float[np.ndarray, "views 12"]:
         """(s0, s1, s2) per eye and d s_k / d e (3 x 3, row-major): 12 values per eye."""
-        from . import _kernel_exact_numba
-
         eyes = np.array(eyes, np.float32)  # a writable copy: one numba signature
         n = len(eyes)
         idx, w, dw = weights(self.dirs, self.kappa, eyes)
-        raw = np.zeros((n, _kernel.GRAD_SIZE), np.float64)
-        if self.n_exact:
-            part = np.zeros((n, _kernel.GRAD_SIZE), np.float32)
-            _kernel_exact_numba.views_grad(
-                eyes, idx, w, self.exact_rows, self.front, self.back, self.closed,
-                self._inv_width(), part, _threads(),
-            )  # fmt: skip
+        raw = np.zeros((n, GRAD_SIZE), np.float64)
+        for kernel, args, _ in self._groups():
+            part = np.zeros((n, GRAD_SIZE), np.float32)
+            kernel.views_grad(eyes, idx, w, *args, part, _threads())
             raw += part
-        if self.n_point:
-            raw += _kernel.point_sums_grad(
-                eyes, idx, w, self.point_rows, self.front, self.back, self.n_exact,
-                self.closed, self.width,
-            )  # fmt: skip
-        je = raw[:, 3:12].reshape(n, 3, 3)
-        jw = raw[:, 12:30].reshape(n, 3, K)
+        je = raw[:, D_EYE].reshape(n, SUMS, 3)
+        jw = raw[:, D_WEIGHTS].reshape(n, SUMS, K)
         jac = je + np.einsum("vkj,vji->vki", jw, dw)
-        return np.concatenate([raw[:, :3], jac.reshape(n, 9)], axis=1).astype(np.float32)
-
-
-def _point_rows(model) -> tuple[np.ndarray, ...]:
-    """`SoftModel.kernel_rows`, sliced on the host."""
-    t = model.point_faces
-    n, c = np.asarray(t.n), np.asarray(t.c)
-    return (*n, *c, np.asarray(t.inv_nn), np.asarray(model.log_q)[model.n_exact :])
+        return np.concatenate([raw[:, :SUMS], jac.reshape(n, SUMS * 3)], axis=1).astype(np.float32)
 
 
 def _threads() -> int:

@@ -1,0 +1,156 @@
+"""numba code both kernels (`_numba_point`, `_numba_exact`) share: the log of float32 from
+its bits, the interpolated masks of the k = `K` sample views, the side of a face the eye
+sees, the sum s1 = sum a log a, and the gradient accumulation (the sums' derivatives by the
+eye and by the weights). Imported on first use (importing numba takes ~0.5 s).
+
+Every helper that runs inside a per-face loop is ``inline="always"``, so that the loop
+still compiles to one loop body (the 27 accumulators of `add_grad` travel as one tuple).
+Against the former copies pasted into each kernel, on lucy (100k faces, `best_view`'s
+model of 400 sample views; medians of alternating runs of the old and the new code on a
+shared 2-core machine): `SoftModel.sweep` of 2562 views (four measures) 0.651 against
+0.659 s, `HostModel.sums_grad` of 256 eyes 0.176 against 0.184 s, `best_view` (kl,
+512^2 re-scoring) 1.14 against 1.14 s warm and 4.9 against 5.0 s cold, same values.
+"""
+
+import numba as nb
+import numpy as np
+
+from ._layout import K
+
+if K != 6:  # the kernels unroll the sample views: w0..w5 below
+    raise ImportError(f"the numba kernels interpolate 6 sample views, the layout says {K}")
+
+f32 = np.float32
+LN2, SQRT2 = f32(np.log(2.0)), f32(np.sqrt(2.0))
+# log m = 2 atanh(s) = 2 s (1 + s^2 / 3 + s^4 / 5 + ...)
+C3, C5, C7, C9 = f32(1 / 3), f32(1 / 5), f32(1 / 7), f32(1 / 9)
+TINY = f32(1e-30)  # floor of a before its log (the log of 0 would be -inf)
+# error_model="numpy": no zero-division checks (they stop the loops vectorising)
+JIT = dict(fastmath=True, error_model="numpy", cache=True, nogil=True)
+
+
+@nb.njit(**JIT, inline="always")
+def split_bits(a_i, m_i, k_i, n):
+    """Write each a's mantissa as the float m in [1, 2) into ``m_i`` and its biased exponent
+    E as the float 2^23 + E into ``k_i`` (int32 views of float32 buffers): the bits of
+    2^23 + E are E | 0x4B000000, since integer-to-float conversions would not vectorise."""
+    for i in range(n):
+        m_i[i] = (a_i[i] & 0x7FFFFF) | 0x3F800000
+        k_i[i] = (a_i[i] >> 23) | 0x4B000000
+
+
+@nb.njit(**JIT, inline="always")
+def log_bits(k_bits, m):
+    """log a from `split_bits`'s floats: log a = k ln 2 + log m, a = 2^k m, m moved into
+    [sqrt(1/2), sqrt(2)); log m = 2 atanh(s), s = (m - 1) / (m + 1), |s| < 0.172, odd
+    series to s^9 (truncation < 2e-9). Branch-free, so that loops calling it vectorise."""
+    one, half = f32(1.0), f32(0.5)
+    k = k_bits - f32(8388608.0 + 127.0)
+    big = f32(m > SQRT2)
+    m *= one - half * big
+    k += big
+    s = (m - one) / (m + one)
+    z = s * s
+    return k * LN2 + f32(2.0) * s * (one + z * (C3 + z * (C5 + z * (C7 + z * C9))))
+
+
+@nb.njit(cache=True, nogil=True)
+def buffers(n):
+    """Scratch rows of one thread: a, mantissas and exponents as float32 with int32 views."""
+    a_f = np.empty(n, np.float32)
+    m_f = np.empty(n, np.float32)
+    k_f = np.empty(n, np.float32)
+    return a_f, a_f.view(np.int32), m_f, m_f.view(np.int32), k_f, k_f.view(np.int32)
+
+
+@nb.njit(**JIT, inline="always")
+def sample_rows(masks, idx, col0):
+    """The mask rows (from column ``col0``) of the K sample views ``idx``."""
+    return (
+        masks[idx[0]][col0:], masks[idx[1]][col0:], masks[idx[2]][col0:],
+        masks[idx[3]][col0:], masks[idx[4]][col0:], masks[idx[5]][col0:],
+    )  # fmt: skip
+
+
+@nb.njit(**JIT, inline="always")
+def mix(w, m, i):
+    """sum_j w_j m_j[i]: face ``i``'s mask interpolated with the weights ``w`` (a K-tuple)."""
+    return w[0] * m[0][i] + w[1] * m[1][i] + w[2] * m[2][i] + w[3] * m[3][i] + w[4] * m[4][i] + w[5] * m[5][i]  # fmt: skip  # noqa: E501
+
+
+@nb.njit(**JIT, inline="always")
+def seen(mag, num, w, front, back, i, open_):
+    """a = mag times the interpolated mask of the side the eye sees (num < 0: the back;
+    hidden when ``open_`` is 0, a closed mesh)."""
+    vf = mix(w, front, i)
+    side = f32(num < 0)
+    return mag * (vf + side * (open_ * mix(w, back, i) - vf))
+
+
+@nb.njit(**JIT)
+def sum_alog(bufs, n):
+    """s1 = sum a log a over the ``n`` values a (floored at `TINY`) in ``bufs``' a row."""
+    a_f, a_i, m_f, m_i, k_f, k_i = bufs
+    split_bits(a_i, m_i, k_i, n)
+    s1 = f32(0.0)
+    for i in range(n):
+        s1 += a_f[i] * log_bits(k_f[i], m_f[i])
+    return s1
+
+
+@nb.njit(**JIT)
+def sum_alog_grad(bufs, n):
+    """`sum_alog`, and d(a log a)/da = log a + 1 into ``bufs``' mantissa row (0 where a = 0,
+    as the JAX `plogq`)."""
+    a_f, a_i, m_f, m_i, k_f, k_i = bufs
+    split_bits(a_i, m_i, k_i, n)
+    one = f32(1.0)
+    s1 = f32(0.0)
+    for i in range(n):
+        a = a_f[i]
+        la = log_bits(k_f[i], m_f[i])
+        s1 += a * la
+        m_f[i] = (la + one) * f32(a > f32(2e-30))
+    return s1
+
+
+ZERO_GRAD = (f32(0.0),) * 27  # the accumulators of `add_grad`: 3 x 3 by e, 3 x K by w
+
+
+@nb.njit(**JIT, inline="always")
+def add_grad(acc, mag, num, de0, de1, de2, w, front, back, i, open_, dlog, log_q):
+    """``acc`` (`ZERO_GRAD` layout) plus face ``i``'s terms: a = mag vis, d a / d e =
+    vis d mag (``de``: d mag / d e) and d a / d w_j = mag m_j, the mask of the side the eye
+    sees (num < 0: the back; closed meshes, ``open_`` 0, hide it); the sums s0, s1 and s2
+    weigh them by 1, d(a log a)/da (``dlog``) and log q."""
+    one = f32(1.0)
+    side = f32(num < 0)
+    keep = one - side * (one - open_)
+    vf, vb = mix(w, front, i), mix(w, back, i)
+    vis = (vf + side * (vb - vf)) * keep
+    da0, da1, da2 = vis * de0, vis * de1, vis * de2
+    mf, mb = mag * keep * (one - side), mag * keep * side
+    f, b = front, back
+    m0, m1, m2 = mf * f[0][i] + mb * b[0][i], mf * f[1][i] + mb * b[1][i], mf * f[2][i] + mb * b[2][i]  # fmt: skip  # noqa: E501
+    m3, m4, m5 = mf * f[3][i] + mb * b[3][i], mf * f[4][i] + mb * b[4][i], mf * f[5][i] + mb * b[5][i]  # fmt: skip  # noqa: E501
+    gl, gq = dlog, log_q
+    g00, g01, g02, g10, g11, g12, g20, g21, g22 = acc[0:9]
+    h00, h01, h02, h03, h04, h05 = acc[9:15]
+    h10, h11, h12, h13, h14, h15 = acc[15:21]
+    h20, h21, h22, h23, h24, h25 = acc[21:27]
+    return (
+        g00 + da0, g01 + da1, g02 + da2,
+        g10 + gl * da0, g11 + gl * da1, g12 + gl * da2,
+        g20 + gq * da0, g21 + gq * da1, g22 + gq * da2,
+        h00 + m0, h01 + m1, h02 + m2, h03 + m3, h04 + m4, h05 + m5,
+        h10 + gl * m0, h11 + gl * m1, h12 + gl * m2, h13 + gl * m3, h14 + gl * m4, h15 + gl * m5,
+        h20 + gq * m0, h21 + gq * m1, h22 + gq * m2, h23 + gq * m3, h24 + gq * m4, h25 + gq * m5,
+    )  # fmt: skip
+
+
+@nb.njit(**JIT, inline="always")
+def store_grad(out, s0, s1, s2, acc):
+    """The `_layout.GRAD_SIZE` outputs of one eye: the sums, then ``acc`` (`add_grad`)."""
+    out[0], out[1], out[2] = s0, s1, s2
+    for j in range(27):
+        out[3 + j] = acc[j]

@@ -123,7 +123,8 @@ def sweep_batch_default() -> int | None:
 
 def sweep_backend(model: Any, eyes: Any) -> str:
     """Which backend ``model.sweep(eyes)`` uses by default: "kernel", or "jax (why)"."""
-    why = getattr(model, "_kernel_unusable", None)
+    # `host_unusable` since the soft backends' redesign (issue 16), `_kernel_unusable` before
+    why = getattr(model, "host_unusable", None) or getattr(model, "_kernel_unusable", None)
     if why is None:
         return "jax (this version has no kernel)"
     reason = why(eyes)

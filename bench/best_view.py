@@ -9,7 +9,7 @@ For each mesh, in one process:
      its compilation ("cold"); after `jax.clear_caches()` again, so it traces again and
      loads what that disk cache holds ("disk", close to what a second `vpq` run on the
      same mesh pays; programs with the CPU kernel's host callback, used from
-     `_best_view.KERNEL_MIN_FACES` point-form faces, are not kept by JAX's cache and are
+     `_soft._backend._choose.KERNEL_MIN_FACES` point-form faces, are not kept by JAX's cache and are
      compiled again); and warm (in-memory cache).
 
 Quality: the gap between best_view's exact value and the sweep's best, in % of the

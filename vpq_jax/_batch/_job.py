@@ -243,9 +243,7 @@ def _compute(
         if options.samples is None:
             model = build_model(mesh, options.distance_factor)
         else:
-            model = SoftModel.build(
-                mesh, samples=options.samples, distance_factor=options.distance_factor
-            )
+            model = SoftModel.build(mesh, samples=options.samples, distance=options.distance_factor)
         seconds["build"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         res = best_view(

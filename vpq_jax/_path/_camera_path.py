@@ -33,9 +33,9 @@ from .._geometry._viewpoints import check_eye, sphere_points
 from .._measures._registry import PATH_MEASURES
 from .._progress import Report, reporter
 from .._search import _minimise
-from .._search._best_view import KERNEL_MIN_FACES, distance_bounds, model_for
+from .._search._best_view import distance_bounds, model_for
 from .._search._stages import timed
-from .._soft import _kernel_jax
+from .._soft._backend._choose import path_backend
 from .._soft._model import SoftModel
 from . import _objective as po, _terms as pt
 from ._exact import exact_frames
@@ -374,14 +374,12 @@ class _Objective:
 
 def normalise(mesh: Mesh, model: SoftModel, start: PathStart, s: PathSettings) -> _Objective:
     """The objective's ranges from a soft sweep (`_normalisers`), its arguments, and its
-    terms at the start. Point-form faces are summed by the CPU kernel from
-    `KERNEL_MIN_FACES` of them."""
+    terms at the start, on the backend `path_backend` picks."""
     lo, hi = start.bounds
     mid = 0.5 * (lo + hi)
-    point_faces = model.num_faces - model.n_exact
-    big = point_faces >= KERNEL_MIN_FACES and model._kernel_unusable(jnp.zeros((1, 3))) is None
+    big = path_backend(model) == "host"
     ranges = _normalisers(model, mesh, s.measure, mid, "auto" if big else "jax")
-    token = _kernel_jax.register(model) if big else None
+    token = model.host_token() if big else None
     prob, y0 = path_problem(mesh, model, start, s, ranges)
     terms0, _, _ = po.evaluate(model, y0, prob, token)
     return _Objective(problem=prob, y0=y0, token=token, terms0=terms0)

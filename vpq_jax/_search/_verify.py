@@ -338,7 +338,8 @@ def verify(
     report = reporter(progress)
     dirs = sphere_points(views, kind)
     eyes = viewpoints(mesh, dirs, distance)
-    options = {"distance_factor": distance, "resolution": side, **model_options}
+    own = {("distance" if k == "distance_factor" else k): v for k, v in model_options.items()}
+    options = {"distance": distance, "resolution": side, **own}  # model_options win
     model, soft, seconds = soft_sweep(mesh, model, eyes, options)
     n = len(eyes)
     report("exact", 0, n)

@@ -113,3 +113,38 @@ def test_renamed_accepts_the_old_keyword_and_refuses_both():
     assert f(2) == 6.0
     with pytest.raises(TypeError, match=r"f\(\) got both distance= and its old spelling"):
         f(2, distance=1.0, distance_factor=2.0)
+
+
+# `vpq_jax.__all__` at git revision 0b74f97, before the redesign (its `_EXPORTS` keys)
+PUBLIC_BEFORE = [
+    "BatchOptions", "BatchResult", "BestView", "Camera", "CameraError", "CameraPath",
+    "DEFAULT_DISTANCE_FACTOR", "DegenerateFacesWarning", "EmptyViewError", "ExactRenderer",
+    "ExactView", "LocalPool", "MAXIMISE", "Mesh", "MeshError", "PathWeights", "Selection",
+    "SoftModel", "VPQError", "VerifyReport", "batch", "best_view", "camera_path", "demo_mesh",
+    "enable_compilation_cache", "entropy", "exact_sweep", "exact_view", "exact_views",
+    "heuristic", "kl", "load_mesh", "make_camera", "mixture_kl", "read_results",
+    "select_views", "smooth_path", "sphere_points", "verify", "view_measures", "viewpoints",
+    "vmi",
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("name", PUBLIC_BEFORE)
+def test_public_names_before_the_redesign_still_resolve(name):
+    import vpq_jax as vq
+
+    assert name in vq.__all__
+    value = getattr(vq, name)
+    assert getattr(value, "__module__", "vpq_jax").startswith("vpq_jax")
+
+
+def test_the_console_script_target_resolves():
+    """pyproject's ``vpq = "vpq_jax._cli:main"`` still names the CLI's main."""
+    import importlib
+    import tomllib
+    from pathlib import Path
+
+    project = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())
+    module, _, attr = project["project"]["scripts"]["vpq"].partition(":")
+    from vpq_jax._cli._main import main
+
+    assert getattr(importlib.import_module(module), attr) is main

@@ -40,6 +40,7 @@ _EXPORTS = {
     "enable_compilation_cache": "_cache",
     "BestView": "_search._best_view",
     "best_view": "_search._best_view",
+    "JointResult": "_search._select",
     "Selection": "_search._select",
     "select_views": "_search._select",
     "CameraPath": "_path._camera_path",
@@ -114,7 +115,11 @@ if TYPE_CHECKING:  # explicit re-exports for type checkers and IDEs
     )
     from ._path._terms import PathWeights as PathWeights
     from ._search._best_view import BestView as BestView, best_view as best_view
-    from ._search._select import Selection as Selection, select_views as select_views
+    from ._search._select import (
+        JointResult as JointResult,
+        Selection as Selection,
+        select_views as select_views,
+    )
     from ._search._verify import VerifyReport as VerifyReport, verify as verify
     from ._soft._model import SoftModel as SoftModel
 

@@ -29,14 +29,14 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from ..._state import Tokens
 from .._finish import pixel_scale, sums_to_measures
 from ._host_sums import HostModel
 
-# (HostModel, model) by token, and the tokens by the ids of the model's arrays. The model
-# stays referenced with its host views, so that the ids stay unique while registered.
-_MODELS: dict[int, tuple[HostModel, object]] = {}
-_TOKENS: dict[tuple[int, ...], int] = {}
+# The one registry of host models: tokens keyed by the model's arrays, which it holds
+# while registered (`vpq_jax._state.Tokens`: why a token never names another model).
 MAX_MODELS = 8  # the oldest registration is dropped beyond this many
+_MODELS: Tokens[HostModel] = Tokens(MAX_MODELS)
 
 
 def register(model) -> np.ndarray:
@@ -44,25 +44,18 @@ def register(model) -> np.ndarray:
     outside jit (on a `SoftModel`, not a traced one)."""
     # every array `HostModel.of` reads: models can share some (VMI's search model is the
     # base model with another log_q, and the same masks)
-    key = tuple(id(a) for a in jax.tree.leaves(model))
-    if key not in _TOKENS:
-        if len(_MODELS) >= MAX_MODELS:
-            del _MODELS[_TOKENS.pop(next(iter(_TOKENS)))]
-        token = max(_MODELS, default=0) + 1
-        _MODELS[token] = (HostModel.of(model), model)
-        _TOKENS[key] = token
-    return np.int32(_TOKENS[key])
+    return np.int32(_MODELS.token(tuple(jax.tree.leaves(model)), lambda: HostModel.of(model)))
 
 
 def host_model(model) -> HostModel:
     """The `HostModel` of ``model`` (registered if it was not)."""
-    return _MODELS[int(register(model))][0]
+    return _MODELS[int(register(model))]
 
 
 def _callback(grad: bool, token, e, active) -> np.ndarray:
     """The host side of `model_sums`; any leading batch axes on ``e`` (``vmap_method=
     "expand_dims"``; the token comes with size-1 leading axes)."""
-    host = _MODELS[int(np.asarray(token).reshape(-1)[0])][0]
+    host = _MODELS[int(np.asarray(token).reshape(-1)[0])]
     e = np.asarray(e)
     batch = e.shape[:-1]
     flat = e.reshape(-1, 3)

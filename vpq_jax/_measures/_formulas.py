@@ -49,10 +49,11 @@ def nonempty(a: Float[Array, "*batch n"]) -> Bool[Array, "*batch"]:
     return a.sum(axis=-1) > 0
 
 
-def plogq(p: Array, q: Array) -> Array:
-    """``p * log(q)`` with the convention 0 log 0 = 0 and finite gradients at p = 0 or q = 0."""
+def plogq(p: Array, q: Array, xp=jnp) -> Array:
+    """``p * log(q)`` with the convention 0 log 0 = 0 and finite gradients at p = 0 or q = 0
+    (``xp=np`` for host code: the soft model's host backend, `vpq_jax._soft._finish`)."""
     ok = (p > 0) & (q > 0)
-    return jnp.where(ok, p * jnp.log(jnp.where(ok, q, 1.0)), 0.0)
+    return xp.where(ok, p * xp.log(xp.where(ok, q, 1.0)), 0.0)
 
 
 def entropy(

@@ -14,6 +14,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from .._constants import tol
+from .._measures._formulas import plogq
 
 FOUR_PI = 4.0 * np.pi
 LOG_FOUR_PI = float(np.log(FOUR_PI))  # a Python float: weakly typed in JAX
@@ -47,8 +48,7 @@ def finish(
         out["kl"] = xp.where(ok, s1 / s0s - log_s0 - s2 / s0s - xp.log(w), xp.inf)
     if "entropy_background" in names:
         a0 = xp.maximum(FOUR_PI - s0, 0.0)
-        seen = a0 > 0
-        a0_log_a0 = xp.where(seen, a0 * xp.log(xp.where(seen, a0, 1.0)), 0.0)  # plogq
+        a0_log_a0 = plogq(a0, a0, xp)
         h0 = LOG_FOUR_PI - (s1 + a0_log_a0) / FOUR_PI  # >= 0 but for rounding
         out["entropy_background"] = xp.where(ok, xp.maximum(h0, 0.0), 0.0)
     return out

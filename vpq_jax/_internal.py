@@ -8,8 +8,6 @@ aside). Each function here wraps one such access and says why there is no public
   (numba's and XLA's thread pools at exit crash it, rarely: `vpq_jax._cli._main.main`).
 - `frame`: ``sys._getframe``, to find the first stack frame outside vpq_jax, so that
   warnings point at the user's line (`warnings.warn` has no "skip this package" option).
-- `result_codes`: the integer codes of an ``optimistix.RESULTS`` value
-  (``equinox.Enumeration`` items keep them in ``_value``; there is no public accessor).
 - `backends_started`: whether JAX has started its backends (``jax._src.xla_bridge``),
   after which ``XLA_FLAGS`` no longer applies (`vpq_jax._cache`); JAX has no public way
   to ask that does not start them.
@@ -23,7 +21,7 @@ from __future__ import annotations
 import os
 import sys
 from types import FrameType
-from typing import Any, NoReturn
+from typing import NoReturn
 
 
 def hard_exit(code: int) -> NoReturn:
@@ -34,11 +32,6 @@ def hard_exit(code: int) -> NoReturn:
 def frame(depth: int) -> FrameType | None:
     """The caller's frame ``depth`` levels up (1: the caller of the function calling this)."""
     return sys._getframe(depth + 1)
-
-
-def result_codes(results: Any) -> Any:
-    """The integer code array of an ``optimistix.RESULTS`` value (or of one member)."""
-    return results._value
 
 
 def backends_started() -> bool:

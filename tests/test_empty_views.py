@@ -22,7 +22,7 @@ import pytest
 import vpq_jax as vq
 from vpq_jax._cli._main import main
 from vpq_jax._exact import _sweep
-from vpq_jax._soft import _model as _soft
+from vpq_jax._soft import _finish as _soft
 
 EMPTY = {"entropy": 0.0, "entropy_background": 0.0, "kl": np.inf, "heuristic": 0.0}
 

@@ -24,7 +24,8 @@ from jaxtyping import Array, Float
 from .._measures._registry import PATH_MEASURES
 from .._search import _minimise
 from .._search._select import kl_to_q, soft_distribution
-from .._soft._model import SoftModel, finite_kl
+from .._soft._finish import finite_kl
+from .._soft._model import SoftModel
 from . import _terms as terms
 
 

@@ -55,7 +55,8 @@ from .._measures._registry import (
 )
 from .._progress import Report, reporter
 from .._soft._backend._host import model_sums
-from .._soft._model import DEFAULT_POINTS, SoftModel, finish, pixel_scale
+from .._soft._finish import finish, pixel_scale
+from .._soft._model import DEFAULT_POINTS, SoftModel
 from . import _minimise, _vmi
 from ._stages import Background, timed
 

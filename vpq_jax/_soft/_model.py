@@ -42,13 +42,7 @@ from .._memory import require_soft_build
 from ._backend import _choose, _host, _jax
 from ._backend._choose import SWEEP_BACKENDS as SWEEP_BACKENDS
 from ._backend._layout import K
-from ._finish import (
-    faint_weight,
-    finish as finish,  # the measures' formulas, re-exported
-    finite_kl as finite_kl,
-    pixel_scale as pixel_scale,
-    sums_to_measures,
-)
+from ._finish import faint_weight, pixel_scale, sums_to_measures
 from ._occlusion import LEVELS, MaskBuilder, is_closed, sample_points, side_masks
 from ._solid_angle import FaceTable, facing_back, signed_solid_angles, smooth_abs, split_faces
 

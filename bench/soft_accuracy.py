@@ -72,7 +72,7 @@ def accuracy(meshes_dir: Path, views: int, cache: Path | None, resolution, names
     import jax
 
     import vpq_jax as vq
-    from vpq_jax._search._verify import agreement
+    from vpq_jax._search._best_view import build_model
 
     rows = []
     for name in names:
@@ -82,30 +82,19 @@ def accuracy(meshes_dir: Path, views: int, cache: Path | None, resolution, names
             continue
         mesh = vq.load_mesh(path)
         ex, t_exact = exact_sweep_cached(mesh, path, views, resolution, cache)
-        t0 = time.perf_counter()
-        model = vq.SoftModel.build(mesh)
-        t_build = time.perf_counter() - t0
         eyes = vq.viewpoints(mesh, vq.sphere_points(views))
-        soft = jax.tree.map(np.asarray, model.sweep(eyes))
-        for k in ("entropy", "kl", "heuristic"):
-            err = ex.get(f"{k}_error")
-            a = agreement(soft[k], ex[k], maximise=vq.MAXIMISE[k], exact_error=err)
-            own = a.get("exact_rel_error", float("nan"))
-            rows.append(
-                [
-                    name,
-                    mesh.num_faces,
-                    resolution,
-                    k,
-                    f"{a['rho']:.4f}",
-                    f"{a['median_rel'] * 100:.2f}",
-                    f"{a['p95_rel'] * 100:.2f}",
-                    f"{a['regret_pct']:.2f}",
-                    f"{own * 100:.3f}" if np.isfinite(own) else "—",
-                    f"{t_build:.1f}",
-                ]
-            )
-        print(f"[{name}] build {t_build:.1f} s, exact sweep {t_exact:.0f} s", file=sys.stderr)
+        builds = {}
+        for kind, build in (("build", vq.SoftModel.build), ("search", build_model)):
+            t0 = time.perf_counter()
+            model = build(mesh)
+            builds[kind] = t_build = time.perf_counter() - t0
+            soft = jax.tree.map(np.asarray, model.sweep(eyes))
+            rows += accuracy_rows(name, mesh, resolution, kind, soft, ex, t_build)
+        print(
+            f"[{name}] build {builds['build']:.1f} s, search model {builds['search']:.1f} s, "
+            f"exact sweep {t_exact:.0f} s",
+            file=sys.stderr,
+        )
     print(f"## Soft vs exact, {views} Fibonacci views\n")
     print(
         markdown_table(
@@ -113,6 +102,7 @@ def accuracy(meshes_dir: Path, views: int, cache: Path | None, resolution, names
                 "mesh",
                 "faces",
                 "exact res",
+                "model",
                 "measure",
                 "rho",
                 "median rel %",
@@ -124,6 +114,35 @@ def accuracy(meshes_dir: Path, views: int, cache: Path | None, resolution, names
             rows,
         )
     )
+
+
+def accuracy_rows(name, mesh, resolution, kind, soft, ex, t_build) -> list[list]:
+    """One table row per measure: the soft sweep ``soft`` of the model ``kind`` ("build":
+    `SoftModel.build`'s defaults; "search": the model `best_view` builds) against ``ex``."""
+    import vpq_jax as vq
+    from vpq_jax._search._verify import agreement
+
+    rows = []
+    for k in ("entropy", "kl", "heuristic"):
+        err = ex.get(f"{k}_error")
+        a = agreement(soft[k], ex[k], maximise=vq.MAXIMISE[k], exact_error=err)
+        own = a.get("exact_rel_error", float("nan"))
+        rows.append(
+            [
+                name,
+                mesh.num_faces,
+                resolution,
+                kind,
+                k,
+                f"{a['rho']:.4f}",
+                f"{a['median_rel'] * 100:.2f}",
+                f"{a['p95_rel'] * 100:.2f}",
+                f"{a['regret_pct']:.2f}",
+                f"{own * 100:.3f}" if np.isfinite(own) else "—",
+                f"{t_build:.2f}",
+            ]
+        )
+    return rows
 
 
 def gradients(meshes_dir: Path, count: int = 50) -> None:

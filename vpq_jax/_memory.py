@@ -82,26 +82,32 @@ def sphere_points_bytes(n: int) -> int:
     return with_margin(SPHERE_POINT_BYTES * int(n))
 
 
-# `SoftModel.build`, per face and sample view: the visibility levels (uint8) and facing
-# values (float32) of every sample view (5 B), their copies in the model's face order (5 B),
-# and the filled side masks (1 B, and 1 B more for the back sides of an open mesh); while
-# the masks are filled, temporaries over one chunk of faces (`_occlusion.side_masks`,
-# 16384 columns): 7 B per entry, 10 B for an open mesh (its second pass starts while the
-# first one's are still held). Per surface point: the points, their faces and the ray
-# caster's copy (56 B); per casting thread and point, the rays of one eye (136 B); per
-# sample view, its direction (24 B).
-MASK_BYTES = 10
-SIDE_MASK_CHUNK = 16384
-RAY_BYTES = 136
+# `SoftModel.build` (`_soft._masks.build_masks`), which holds nothing of size (views x
+# faces) but the masks: per face and sample view, the front mask (1 B) and, for an open
+# mesh, the back mask (1 B), which the model then takes without a copy; per surface point
+# and sample view, its visibility bit (1/8 B). Per surface point: the points and their
+# faces (32 B) and, per casting thread, the rays of one eye (40 B, and ~50 B more in
+# the ray caster's own copy, measured); while the points are
+# sampled, their triangles and barycentric coordinates (`POINT_SAMPLING_BYTES`). Per face:
+# the builder's tables (64 B). Per sample view, its direction and order (48 B).
+MASK_BYTES = 2  # per face and sample view, open mesh
+POINT_BYTES = 32
+RAY_BYTES = 96
+POINT_SAMPLING_BYTES = 240
+BUILD_FACE_BYTES = 64
 
 
 def soft_build_bytes(faces: int, samples: int, points: int, threads: int = 2) -> int:
     """Peak bytes of ``SoftModel.build`` (the worst case: an open mesh, with back masks)."""
-    mf = int(samples) * int(faces)
-    chunk = int(samples) * min(int(faces), SIDE_MASK_CHUNK)
-    filling = mf * (MASK_BYTES + 2) + 10 * chunk
-    casting = mf * MASK_BYTES // 2 + max(int(threads), 1) * RAY_BYTES * int(points)
-    return with_margin(56 * int(points) + 24 * int(samples) + max(filling, casting))
+    f, m, p = int(faces), int(samples), int(points)
+    sampling = POINT_SAMPLING_BYTES * p
+    casting = (
+        MASK_BYTES * m * f
+        + m * ((p + 7) // 8)
+        + (POINT_BYTES + max(int(threads), 1) * RAY_BYTES) * p
+        + BUILD_FACE_BYTES * f
+    )
+    return with_margin(48 * m + max(sampling, casting))
 
 
 def with_margin(n: int) -> int:

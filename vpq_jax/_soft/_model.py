@@ -10,7 +10,7 @@ the k sample directions nearest to the eye's direction u with weights
 
 which fall to 0 as a sample leaves the k-neighbourhood (continuous in u), and
 vis_i = sum_j w_j m_ij / sum_j w_j, from the mask of the side of face i that the eye
-sees (`_occlusion.side_masks` fills the entries a side could not be measured from).
+sees (`_masks.build_masks` fills the entries a side could not be measured from).
 
 Build once on the host (`SoftModel.build`), then query with cheap jitted calls. The model
 is an `equinox.Module`: pass it as an argument to jitted functions (as `sweep` does) rather
@@ -43,7 +43,8 @@ from ._backend import _choose, _host, _jax
 from ._backend._choose import SWEEP_BACKENDS as SWEEP_BACKENDS
 from ._backend._layout import K
 from ._finish import faint_weight, pixel_scale, sums_to_measures
-from ._occlusion import LEVELS, MaskBuilder, is_closed, sample_points, side_masks
+from ._masks import RAYS, build_masks
+from ._occlusion import LEVELS, MaskBuilder, is_closed, sample_points
 from ._solid_angle import FaceTable, facing_back, signed_solid_angles, smooth_abs, split_faces
 
 DEFAULT_POINTS = 8192
@@ -88,6 +89,7 @@ class SoftModel(eqx.Module):
         width: float = 0.02,
         dtype=jnp.float32,
         threads: int = 2,
+        rays: str = "adaptive",
     ) -> tuple[int, int]:
         """Check `build`'s arguments, that ``dtype`` can hold the mesh's frame and that the
         build fits in memory, before anything is allocated (`build` calls it; the CLI calls
@@ -98,6 +100,8 @@ class SoftModel(eqx.Module):
             raise ValueError(f"k must be a positive integer, got {k!r}")
         if width < 0:
             raise ValueError(f"width must be >= 0, got {width}")
+        if rays not in RAYS:
+            raise ValueError(f"rays must be one of {RAYS}, got {rays!r}")
         check_frame(mesh, dtype, "the soft model")
         count = _point_count(mesh, points)
         if samples is None:
@@ -121,17 +125,15 @@ class SoftModel(eqx.Module):
         seed: int = 0,
         dtype=jnp.float32,
         threads: int = 2,
+        rays: str = "adaptive",
     ) -> SoftModel:
         """Precompute the model for ``mesh``.
 
         Args:
             samples: M, number of sample viewpoints (Fibonacci directions) with masks.
-                Default: as many as a budget of `RAY_BUDGET` occlusion rays allows
-                (points x M), between 642 and 2562: 2562 up to ~50k faces, 1300 for lucy
-                (100k), 642 above 200k. Accuracy grows with M (on the TestScene,
-                Spearman rho of H against the exact pass was 0.970 at 642, 0.985 at 1282
-                and 0.993 at 2562 with the interpolation this one replaced), precompute
-                time and mask memory (M x F bytes per face side) linearly.
+                Default: as many as `RAY_BUDGET` occlusion rays allow (points x M), between
+                642 and 2562 (1300 for lucy, 100k faces). Accuracy, build time and mask
+                memory (M x F bytes per face side) grow with M.
             points: surface sample points for the masks (default max(F, 8192)); at least
                 one per non-degenerate face, the rest area-weighted.
             k: sample directions interpolated per eye (default `_backend._layout.K` = 6,
@@ -148,10 +150,13 @@ class SoftModel(eqx.Module):
             seed: seed of the surface sample points.
             dtype: float32 (default) or float64 (needs ``jax_enable_x64``).
             threads: host threads casting the occlusion rays.
+            rays: "adaptive" (default: a point casts from a sample view only where the
+                neighbouring sample views disagree, `_masks`) or "all" (every ray).
         """
         samples, count = SoftModel.check(
-            mesh, samples=samples, points=points, k=k, width=width, dtype=dtype, threads=threads
-        )
+            mesh, samples=samples, points=points, k=k, width=width, dtype=dtype,
+            threads=threads, rays=rays,
+        )  # fmt: skip
         exact_idx, point_idx = split_faces(mesh, form)
         order = np.concatenate([exact_idx, point_idx])
         t0 = time.perf_counter()
@@ -159,7 +164,9 @@ class SoftModel(eqx.Module):
         if kappa is None:
             kappa = 2.0 / (4.0 * np.pi / samples)
         closed = is_closed(mesh)
-        front_m, back_m = _side_masks(mesh, dirs, order, closed, count, seed, distance, threads)
+        front_m, back_m = _side_masks(
+            mesh, dirs, order, closed, count, seed, distance, threads, rays
+        )
         q = mesh.face_areas / mesh.face_areas.sum()
         log_q = np.log(np.where(q > 0, q, 1.0))
         return SoftModel(
@@ -169,8 +176,9 @@ class SoftModel(eqx.Module):
             inverse=jnp.asarray(np.argsort(order), jnp.int32),
             log_q=jnp.asarray(log_q[order], dtype),
             valid=jnp.asarray(~mesh.degenerate[order], dtype),
-            front_masks=jnp.asarray(front_m),
-            back_masks=jnp.asarray(back_m),
+            # device_put, not asarray: on the CPU it takes the aligned buffers, no copy
+            front_masks=jax.device_put(front_m),
+            back_masks=jax.device_put(back_m),
             sample_dirs=jnp.asarray(dirs, dtype),
             center=jnp.asarray(mesh.center, dtype),
             radius=jnp.asarray(mesh.radius, dtype),
@@ -436,21 +444,18 @@ def _side_masks(
     seed: int,
     distance: float,
     threads: int,
+    rays: str,
 ) -> tuple[UInt8[np.ndarray, "samples faces"], UInt8[np.ndarray, "samples faces_or_0"]]:
     """The front and back masks of `SoftModel.build` (columns in the internal ``order``; no
     back columns for a ``closed`` mesh) from ``count`` surface points seen from the sample
-    eyes ``center + distance * radius * dirs``."""
-    pts, owner = sample_points(mesh, count, seed)
-    builder = MaskBuilder(mesh, pts, owner, closed)
-    vis, facing = builder.masks(distance * dirs, threads=threads)
+    eyes ``center + distance * radius * dirs`` (`_masks.build_masks`)."""
     # the k-neighbourhood spans ~1.5 sample spacings; moving an eye at distance D by an
     # angle a changes n . (E - c) by at most D a
     reach = 1.5 * distance * np.sqrt(4 * np.pi / len(dirs))
-    front_m, back_m = side_masks(vis[:, order], facing[:, order], closed, reach)
-    del vis, facing
-    if back_m is None:
-        back_m = np.zeros((len(dirs), 0), dtype=np.uint8)
-    return front_m, back_m
+    front, back, _ = build_masks(
+        mesh, distance * dirs, order, closed, count, seed, reach, threads, rays
+    )
+    return front, back
 
 
 def _check_names(names: tuple[str, ...]) -> None:

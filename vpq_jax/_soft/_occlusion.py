@@ -7,7 +7,7 @@ visibility of the face's side that looks at that eye.
 
 The soft model interpolates a face's visibility over the k sample views nearest to the
 query eye, and must use the visibility of the side the query eye sees. So the entries are
-split into one mask per side (`side_masks`): in the front mask, entries of sample views
+split into one mask per side: in the front mask, entries of sample views
 that see the face's back carry no measurement; they are filled, before the model is built,
 with the face's front visibility measured at grazing (from the sample views just on the
 front side of its silhouette), and likewise for the back mask. A silhouette face's front
@@ -19,20 +19,20 @@ For a closed, consistently outward-wound mesh the back side of every face is ins
 object and never visible: no back rays are cast and there is no back mask (``closed``).
 
 Storage: uint8 ``round(255 * fraction)``, 1 byte per face per sample view per side.
+`_masks` builds the masks (coarse to fine, with fewer rays, filled in place); this
+module holds the surface points and the rays of one eye.
 """
 
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
-
 import numpy as np
 import trimesh
-from jaxtyping import Float, Int, UInt8
+from jaxtyping import Float, Int
 
 from .._geometry._mesh import Mesh
 
 LEVELS = 255
-_OFFSET = 1e-4  # ray start offset towards the eye, in bounding-sphere radii
+OFFSET = 1e-4  # ray start offset towards the eye, in bounding-sphere radii
 
 
 def is_closed(mesh: Mesh) -> bool:
@@ -96,67 +96,11 @@ class MaskBuilder:
         dist = np.linalg.norm(d, axis=1)
         d /= dist[:, None]
         hit = self._scene.run(
-            (p + _OFFSET * d).astype(np.float32),
+            (p + OFFSET * d).astype(np.float32),
             d.astype(np.float32),
-            dists=(dist - _OFFSET).astype(np.float32),
+            dists=(dist - OFFSET).astype(np.float32),
             query="OCCLUDED",
         )
         seen = np.bincount(self.owner[sel][np.asarray(hit) < 0], minlength=self.mesh.num_faces)
         frac = np.where(cast, seen / np.maximum(self.counts, 1), 0.0)
         return frac, facing
-
-    def masks(
-        self, eyes: Float[np.ndarray, "views 3"], threads: int = 2
-    ) -> tuple[UInt8[np.ndarray, "views faces"], Float[np.ndarray, "views faces"]]:
-        """Visible fractions (uint8 levels) and facing values n . (E - c) (float32) for
-        many eyes (normalised frame), each (views, faces)."""
-        vis = np.empty((len(eyes), self.mesh.num_faces), dtype=np.uint8)
-        facing = np.empty((len(eyes), self.mesh.num_faces), dtype=np.float32)
-
-        def one(j: int) -> None:
-            frac, facing[j] = self.visible_fraction(eyes[j])
-            vis[j] = np.rint(frac * LEVELS).astype(np.uint8)
-
-        with ThreadPoolExecutor(max(1, threads)) as pool:
-            list(pool.map(one, range(len(eyes))))
-        return vis, facing
-
-
-def side_masks(
-    vis: UInt8[np.ndarray, "views faces"],
-    facing: Float[np.ndarray, "views faces"],
-    closed: bool,
-    reach: float,
-    chunk: int = 16384,
-) -> tuple[UInt8[np.ndarray, "views faces"], UInt8[np.ndarray, "views faces"] | None]:
-    """Front and back masks with the unmeasured entries filled (see the module docstring).
-
-    ``facing`` is n_i . (E_j - c_i) (> 0: sample eye j sees face i's front). An entry of a
-    side that sample eye j cannot see is given that side's mean measured visibility over
-    the sample eyes near its silhouette (0 < facing < ``reach``, the distance the
-    interpolation's k-neighbourhood spans): the visibility at grazing, which is what an eye
-    just on the seen side of the silhouette interpolates towards. Entries far past the
-    silhouette are only reached by eyes that see the other side, from which the face's
-    solid angle is 0. The back mask is None for closed meshes.
-    """
-    out = []
-    for sign in (1.0,) if closed else (1.0, -1.0):
-        filled = np.empty_like(vis)
-        for lo in range(0, vis.shape[1], chunk):
-            sl = slice(lo, lo + chunk)
-            s = sign * facing[:, sl]
-            v = vis[:, sl]
-            measured = s > 0
-            near = measured & (s < reach)
-            n_near = near.sum(axis=0)
-            grazing = np.where(near, v, 0).sum(axis=0, dtype=np.int64)
-            n_all = measured.sum(axis=0)
-            overall = np.where(measured, v, 0).sum(axis=0, dtype=np.int64)
-            fill = np.where(
-                n_near > 0,
-                grazing / np.maximum(n_near, 1),
-                overall / np.maximum(n_all, 1),
-            )
-            filled[:, sl] = np.where(measured, v, np.rint(fill).astype(np.uint8)[None, :])
-        out.append(filled)
-    return out[0], (None if closed else out[1])

@@ -1,0 +1,113 @@
+"""The mask builder (`_soft._masks`): every ray cast gives the masks of the plain per-eye
+computation; the adaptive build casts fewer rays and gets almost every entry right."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+import vpq_jax as vq
+from vpq_jax._soft import _masks
+from vpq_jax._soft._model import sample_directions
+from vpq_jax._soft._occlusion import LEVELS, MaskBuilder, is_closed, sample_points
+
+
+def _scene() -> vq.Mesh:
+    """A box behind a thin wall, a ball and an open floor (two triangles): an open mesh
+    with occlusion."""
+    move = trimesh.transformations.translation_matrix
+    floor = trimesh.Trimesh([[-2, -2, -0.6], [2, -2, -0.6], [2, 2, -0.6], [-2, 2, -0.6]],
+                            [[0, 1, 2], [0, 2, 3]])  # fmt: skip
+    parts = [
+        trimesh.creation.box((1.0, 1.0, 1.0)),
+        trimesh.creation.box((3.0, 0.1, 2.0), move((0, 1.2, 0))),
+        trimesh.creation.icosphere(2, 0.4).apply_translation((1.2, -1.0, 0.0)),
+        floor,
+    ]
+    return vq.load_mesh(trimesh.util.concatenate(parts))
+
+
+def _reference(mesh, eyes, order, closed, count, reach):
+    """The masks by the rule of `_occlusion`'s docstring, from `MaskBuilder.visible_fraction`
+    per eye and numpy (an independent computation of the same definition)."""
+    pts, owner = sample_points(mesh, count, 0)
+    builder = MaskBuilder(mesh, pts, owner, closed)
+    rows = [builder.visible_fraction(e) for e in eyes]
+    vis = np.rint(np.stack([r[0] for r in rows]) * LEVELS).astype(np.uint8)[:, order]
+    facing = np.stack([r[1] for r in rows])[:, order]
+    out = []
+    for sign in (1.0,) if closed else (1.0, -1.0):
+        s = sign * facing
+        measured = s > 0
+        near = measured & (s < reach)
+        fill = np.where(
+            near.sum(0) > 0,
+            np.where(near, vis, 0).sum(0) / np.maximum(near.sum(0), 1),
+            np.where(measured, vis, 0).sum(0) / np.maximum(measured.sum(0), 1),
+        )
+        out.append(np.where(measured, vis, np.rint(fill).astype(np.uint8)))
+    return out
+
+
+@pytest.mark.parametrize("closed_mesh", [True, False], ids=["closed", "open"])
+def test_every_ray_gives_the_reference_masks(closed_mesh: bool) -> None:
+    tm = trimesh.creation.torus(1.0, 0.4) if closed_mesh else None
+    mesh = vq.load_mesh(tm) if closed_mesh else _scene()
+    closed = is_closed(mesh)
+    assert closed == closed_mesh
+    eyes = 3.0 * sample_directions(200)
+    order = np.random.default_rng(1).permutation(mesh.num_faces)
+    reach = 0.4
+    front, back, stats = _masks.build_masks(mesh, eyes, order, closed, 4096, 0, reach, 2, "all")
+    ref = _reference(mesh, eyes, order, closed, 4096, reach)
+    np.testing.assert_array_equal(front, ref[0])
+    if closed:
+        assert back.shape == (len(eyes), 0)
+    else:
+        np.testing.assert_array_equal(back, ref[1])
+    assert stats.rays == stats.pairs > 0
+
+
+@pytest.mark.parametrize("closed_mesh", [True, False], ids=["closed", "open"])
+def test_adaptive_masks_cast_fewer_rays_and_agree(closed_mesh: bool) -> None:
+    mesh = vq.load_mesh(trimesh.creation.torus(1.0, 0.4)) if closed_mesh else _scene()
+    closed = is_closed(mesh)
+    eyes = 3.0 * sample_directions(400)
+    order = np.arange(mesh.num_faces)
+    reach = 1.5 * 3.0 * np.sqrt(4 * np.pi / 400)
+    args = (mesh, eyes, order, closed, 8192, 0, reach, 2)
+    f_all, b_all, s_all = _masks.build_masks(*args, "all")
+    f_ad, b_ad, s_ad = _masks.build_masks(*args, "adaptive")
+    assert s_ad.pairs == s_all.pairs
+    assert s_ad.rays < 0.8 * s_all.rays, (s_ad.rays, s_all.rays)
+    wrong = np.mean(f_ad != f_all)
+    assert wrong < 0.01, wrong  # measured: 0.03-0.3 % of entries on lucy
+    if not closed:
+        assert np.mean(b_ad != b_all) < 0.01
+
+
+def test_coarse_to_fine_order_and_levels() -> None:
+    dirs = sample_directions(500)
+    seq = _masks.coarse_to_fine(dirs)
+    assert sorted(seq.tolist()) == list(range(500))
+    lv = _masks.levels(500)
+    assert lv[0] == (0, 63) and lv[-1][1] == 500
+    assert all(a[1] == b[0] for a, b in zip(lv, lv[1:], strict=False))
+    # every prefix is spread: the largest gap of the first 63 directions is near the
+    # spacing of 63 evenly spread ones (a random choice would leave holes twice as wide)
+    first = dirs[seq[:63]]
+    gap = np.arccos(np.clip((dirs @ first.T).max(axis=1), -1, 1)).max()
+    assert gap < 1.5 * np.sqrt(4 * np.pi / 63), gap
+
+
+def test_masks_are_aligned_for_the_model() -> None:
+    a = _masks.aligned_zeros((7, 13))
+    assert a.shape == (7, 13) and a.dtype == np.uint8 and not a.any()
+    assert a.ctypes.data % _masks.ALIGN == 0
+
+
+def test_unknown_rays_option_is_an_error() -> None:
+    mesh = vq.load_mesh(trimesh.creation.box())
+    with pytest.raises(ValueError, match="rays must be one of"):
+        vq.SoftModel.build(mesh, samples=20, rays="some")

@@ -1,0 +1,154 @@
+"""numba kernels of the mask builder (`_masks`): which surface points need an occlusion ray
+from a sample eye, the rays themselves, the faces' visible fractions from the points' bits,
+and the filling of the entries a side could not be measured from.
+
+Per-point visibility is kept as bits, ``bits[view, point >> 3] >> (point & 7) & 1``: 1 if
+the point sees that sample eye. A face's side is decided at the face (the sign of
+n . (E - c), as `_occlusion.MaskBuilder` does), so every point of a face is on the same
+side. All kernels release the GIL (``nogil``): the builder runs them on several threads.
+"""
+
+import numba as nb
+import numpy as np
+
+JIT = dict(cache=True, nogil=True, error_model="numpy")
+
+
+@nb.njit(**JIT)
+def facing(eye, normals, nc, out):
+    """n_i . (eye - c_i) of every face (``nc`` = n_i . c_i), into ``out``."""
+    for i in range(len(nc)):
+        out[i] = normals[i, 0] * eye[0] + normals[i, 1] * eye[1] + normals[i, 2] * eye[2] - nc[i]
+
+
+@nb.njit(**JIT)
+def plan_rays(
+    eye, near_eyes, near_rows, bits, points, owner, normals, nc, closed, margin, offset, out
+):
+    """The points whose visibility from ``eye`` must be cast, and the bits of the others.
+
+    A point whose face's side towards ``eye`` is the back of a closed mesh is not visible
+    (bit 0, no ray). Another point takes the bit its neighbouring sample eyes
+    ``near_eyes`` (rows ``near_rows`` of ``bits``, already decided) agree on, if they all
+    see the same side of its face as ``eye`` and ``eye`` is not within ``margin`` of the
+    face's silhouette (|n . (E - c)| > margin: visibility at grazing is ragged, and it
+    is what `grazing_fill` fills the other side with); otherwise (or without neighbours)
+    it is cast.
+    ``out`` = (row of bits to fill, cast indices, ray origins, directions, lengths; float32
+    rays start ``offset`` towards the eye). Returns the number of rays."""
+    row, idx, org, dirs, dists = out
+    row[:] = 0
+    n = 0
+    m = len(near_rows)
+    side_near = np.empty(m, np.float64)
+    last_face = -1
+    infer = False
+    for p in range(len(owner)):
+        f = owner[p]
+        if f != last_face:  # the decision for a face's side is the same for its points
+            last_face = f
+            s = normals[f, 0] * eye[0] + normals[f, 1] * eye[1] + normals[f, 2] * eye[2] - nc[f]
+            infer = m > 0 and abs(s) > margin
+            for j in range(m):
+                e = near_eyes[j]
+                side_near[j] = (
+                    normals[f, 0] * e[0] + normals[f, 1] * e[1] + normals[f, 2] * e[2] - nc[f]
+                )
+                if (side_near[j] > 0) != (s > 0) or side_near[j] == 0:
+                    infer = False
+        if closed and s <= 0:
+            continue
+        byte, bit = p >> 3, np.uint8(1 << (p & 7))
+        if infer:
+            b0 = bits[near_rows[0], byte] & bit
+            same = True
+            for j in range(1, m):
+                if (bits[near_rows[j], byte] & bit) != b0:
+                    same = False
+                    break
+            if same:
+                if b0:
+                    row[byte] |= bit
+                continue
+        d0, d1, d2 = eye[0] - points[p, 0], eye[1] - points[p, 1], eye[2] - points[p, 2]
+        dist = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        d0, d1, d2 = d0 / dist, d1 / dist, d2 / dist
+        idx[n] = p
+        org[n, 0] = points[p, 0] + offset * d0
+        org[n, 1] = points[p, 1] + offset * d1
+        org[n, 2] = points[p, 2] + offset * d2
+        dirs[n, 0], dirs[n, 1], dirs[n, 2] = d0, d1, d2
+        dists[n] = dist - offset
+        n += 1
+    return n
+
+
+@nb.njit(**JIT)
+def record_rays(hits, idx, n, row):
+    """Set the bits of the cast points ``idx[:n]`` that no geometry occludes (hit < 0)."""
+    for r in range(n):
+        if hits[r] < 0:
+            p = idx[r]
+            row[p >> 3] |= np.uint8(1 << (p & 7))
+
+
+@nb.njit(**JIT)
+def face_levels(row, starts, side, pos, levels, front, back):
+    """The visible fraction of every face from one eye, as uint8 levels, from the bits
+    ``row`` of its points (``starts``: CSR offsets of each face's points): into the front
+    row where the eye sees the face's front (``side`` > 0), else into the back row (if
+    any: open meshes) where it sees the back (< 0), at the face's internal column
+    ``pos``. Entries of the side not seen are left for `fill_rows`."""
+    has_back = back.shape[0] > 0
+    for f in range(len(pos)):
+        a, b = starts[f], starts[f + 1]
+        if b == a:
+            v = np.uint8(0)
+        else:
+            seen = 0
+            for p in range(a, b):
+                seen += (row[p >> 3] >> (p & 7)) & 1
+            v = np.uint8(np.rint(seen * levels / (b - a)))
+        if side[f] > 0:
+            front[pos[f]] = v
+        elif side[f] < 0 and has_back:
+            back[pos[f]] = v
+
+
+@nb.njit(**JIT)
+def grazing_fill(eyes, normals, nc, pos, sign, reach, masks, lo, hi, out):
+    """For faces ``lo:hi``: the value an unmeasured entry of the side ``sign`` (+1 front,
+    -1 back) gets (the rule of `_occlusion`'s docstring): the mean measured level over the sample
+    eyes near its silhouette (0 < sign n . (E - c) < ``reach``), else over all measuring
+    eyes, else 0; into ``out[f]``."""
+    for f in range(lo, hi):
+        n_near, near_sum, n_all, all_sum = 0, 0, 0, 0
+        c = pos[f]
+        for j in range(len(eyes)):
+            e = eyes[j]
+            s = sign * (normals[f, 0] * e[0] + normals[f, 1] * e[1] + normals[f, 2] * e[2] - nc[f])
+            if s > 0:
+                v = np.int64(masks[j, c])
+                n_all += 1
+                all_sum += v
+                if s < reach:
+                    n_near += 1
+                    near_sum += v
+        if n_near > 0:
+            out[f] = np.uint8(np.rint(near_sum / n_near))
+        elif n_all > 0:
+            out[f] = np.uint8(np.rint(all_sum / n_all))
+        else:
+            out[f] = np.uint8(0)
+
+
+@nb.njit(**JIT)
+def fill_rows(eyes, normals, nc, pos, sign, fill, masks, j0, j1):
+    """Write ``fill[f]`` into the entries of sample eyes ``j0:j1`` that do not measure the
+    side ``sign`` of face f (sign n . (E - c) <= 0)."""
+    for j in range(j0, j1):
+        e = eyes[j]
+        for f in range(len(nc)):
+            s = sign * (normals[f, 0] * e[0] + normals[f, 1] * e[1] + normals[f, 2] * e[2] - nc[f])
+            if s <= 0:
+                masks[j, pos[f]] = fill[f]

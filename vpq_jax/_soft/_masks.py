@@ -1,0 +1,208 @@
+"""The soft model's occlusion masks, built coarse to fine and streamed into their final
+arrays.
+
+The sample views are ordered coarse to fine (greedy farthest-point order: every prefix is
+spread over the sphere) and processed in levels: the first `COARSE_SHARE` of them, then
+prefixes doubling in size. From the views of the first level every point casts its ray.
+In a later level a point casts only where its neighbouring, already decided sample views
+disagree: if the `NEIGHBOURS` nearest of them all see the same side of its face as this
+view and agree on whether the point sees them, the point takes that answer without a
+ray (``rays="adaptive"``; ``rays="all"`` casts every ray). Visibility changes where an
+occluder's silhouette crosses the point's sky; a level's neighbours are spread at most its
+spacing apart, so only occluders narrower than that spacing on the point's sky can be
+missed (measured: `bench/soft_accuracy.py`, and the fraction of wrong entries against
+casting every ray: tests/test_masks.py).
+
+Memory. Nothing of size (views x faces) is held but the masks themselves (uint8, in the
+model's internal face order): the points' bits (1 bit per point and view), a few rays per
+thread and per-face rows. The unmeasured entries are filled (the rule of
+`_occlusion`'s docstring, `_mask_kernels.grazing_fill`, recomputing n . (E - c) rather than storing
+it) in place.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+from jaxtyping import Float, Int, UInt8
+
+from .._geometry._mesh import Mesh
+from . import _mask_kernels as kern
+from ._occlusion import LEVELS, OFFSET, sample_points
+
+NEIGHBOURS = 3  # decided sample views a point's answer is inferred from
+COARSE_SHARE = 8  # the first level is 1/8 of the sample views (at least `COARSE_MIN`)
+COARSE_MIN = 32
+RAYS = ("adaptive", "all")
+# eyes within GRAZING * reach of a face's silhouette always cast (see `plan_rays`)
+GRAZING = 1.0
+
+
+@dataclasses.dataclass
+class MaskStats:
+    """What a build cast: rays, and the (point, view) pairs that needed an answer."""
+
+    rays: int = 0
+    pairs: int = 0
+
+
+def coarse_to_fine(dirs: Float[np.ndarray, "m 3"]) -> Int[np.ndarray, " m"]:
+    """Greedy farthest-point order of unit vectors ``dirs``, from ``dirs[0]``."""
+    m = len(dirs)
+    order = np.empty(m, np.int64)
+    order[0] = 0
+    near = dirs @ dirs[0]  # cosine to the nearest chosen direction
+    for i in range(1, m):
+        j = int(np.argmin(near))
+        order[i] = j
+        np.maximum(near, dirs @ dirs[j], out=near)
+    return order
+
+
+def levels(m: int) -> list[tuple[int, int]]:
+    """[lo, hi) ranges of the coarse-to-fine order processed together."""
+    hi = min(m, max(COARSE_MIN, -(-m // COARSE_SHARE)))
+    out = [(0, hi)]
+    while hi < m:
+        lo, hi = hi, min(m, 2 * hi)
+        out.append((lo, hi))
+    return out
+
+
+@dataclasses.dataclass
+class _Builder:
+    """The arrays one build shares between its threads (normalised frame)."""
+
+    scene: object
+    points: Float[np.ndarray, "points 3"]
+    owner: Int[np.ndarray, " points"]
+    starts: Int[np.ndarray, " faces_plus_1"]
+    normals: Float[np.ndarray, "faces 3"]
+    nc: Float[np.ndarray, " faces"]
+    pos: Int[np.ndarray, " faces"]
+    closed: bool
+    bits: UInt8[np.ndarray, "views bytes"]
+    front: UInt8[np.ndarray, "views faces"]
+    back: UInt8[np.ndarray, "views faces_or_0"]
+
+    def view(
+        self, j: int, eye: np.ndarray, near_eyes: np.ndarray, near_rows: np.ndarray, margin: float
+    ) -> tuple[int, int]:
+        """Decide row ``j`` of the bits and the masks; returns (rays cast, pairs)."""
+        p = len(self.owner)
+        out = (
+            self.bits[j],
+            np.empty(p, np.int64),
+            np.empty((p, 3), np.float32),
+            np.empty((p, 3), np.float32),
+            np.empty(p, np.float32),
+        )
+        n = kern.plan_rays(
+            eye, near_eyes, near_rows, self.bits, self.points, self.owner,
+            self.normals, self.nc, self.closed, margin, OFFSET, out,
+        )  # fmt: skip
+        if n:
+            hits = self.scene.run(out[2][:n], out[3][:n], dists=out[4][:n], query="OCCLUDED")
+            kern.record_rays(np.asarray(hits), out[1], n, self.bits[j])
+        side = np.empty(len(self.nc))
+        kern.facing(eye, self.normals, self.nc, side)
+        kern.face_levels(
+            self.bits[j], self.starts, side, self.pos, LEVELS, self.front[j], self.back[j]
+        )
+        pairs = int(np.count_nonzero(side[self.owner] > 0)) if self.closed else p
+        return n, pairs
+
+
+def build_masks(
+    mesh: Mesh,
+    eyes: Float[np.ndarray, "views 3"],
+    order: Int[np.ndarray, " faces"],
+    closed: bool,
+    count: int,
+    seed: int,
+    reach: float,
+    threads: int = 2,
+    rays: str = "adaptive",
+) -> tuple[UInt8[np.ndarray, "views faces"], UInt8[np.ndarray, "views faces_or_0"], MaskStats]:
+    """Front and back masks (columns in the internal ``order``; (views, 0) back masks for
+    a ``closed`` mesh), filled, from ``count`` surface points seen from the sample eyes
+    ``eyes`` (normalised frame), and what it cost."""
+    if rays not in RAYS:
+        raise ValueError(f"rays must be one of {RAYS}, got {rays!r}")
+    from .._exact._view import renderer
+
+    b = _builder(mesh, eyes, order, closed, count, seed, renderer(mesh).scene)
+    stats = MaskStats()
+    dirs = eyes / np.linalg.norm(eyes, axis=1, keepdims=True)
+    seq = coarse_to_fine(dirs)
+    with ThreadPoolExecutor(max(1, threads)) as pool:
+        for lo, hi in levels(len(eyes)):
+            known = seq[:lo] if rays == "adaptive" else seq[:0]
+            k = min(NEIGHBOURS, len(known))
+
+            def one(j: int, known=known, k=k) -> tuple[int, int]:
+                near = known[np.argsort(-(dirs[known] @ dirs[j]), kind="stable")[:k]]
+                return b.view(j, eyes[j], eyes[near], near, GRAZING * reach)
+
+            for n, pairs in pool.map(one, seq[lo:hi]):
+                stats.rays += n
+                stats.pairs += pairs
+        _fill(b, eyes, reach, pool, threads)
+    return b.front, b.back, stats
+
+
+ALIGN = 64  # bytes: XLA on CPU takes such a numpy buffer without copying it
+
+
+def aligned_zeros(shape: tuple[int, int]) -> UInt8[np.ndarray, "rows cols"]:
+    """A zeroed uint8 array whose data starts on an `ALIGN`-byte boundary, so that
+    `jax.device_put` on the CPU uses its buffer rather than a copy (the masks are the
+    model's largest arrays: one copy would double the build's peak)."""
+    n = int(np.prod(shape))
+    raw = np.zeros(n + ALIGN, np.uint8)
+    lo = (-raw.ctypes.data) % ALIGN
+    return raw[lo : lo + n].reshape(shape)
+
+
+def _builder(mesh, eyes, order, closed, count, seed, scene) -> _Builder:
+    pts, owner = sample_points(mesh, count, seed)
+    normals = np.ascontiguousarray(mesh.face_normals, np.float64)
+    centroids = mesh.local(mesh.centroids)
+    faces, views = mesh.num_faces, len(eyes)
+    pos = np.empty(faces, np.int64)
+    pos[order] = np.arange(faces)
+    return _Builder(
+        scene=scene,
+        points=np.ascontiguousarray(pts, np.float64),
+        owner=owner.astype(np.int64),
+        starts=np.concatenate([[0], np.cumsum(np.bincount(owner, minlength=faces))]),
+        normals=normals,
+        nc=np.einsum("ij,ij->i", normals, centroids),
+        pos=pos,
+        closed=closed,
+        bits=np.zeros((views, (len(owner) + 7) // 8), np.uint8),
+        front=aligned_zeros((views, faces)),
+        back=aligned_zeros((views, 0 if closed else faces)),
+    )
+
+
+def _fill(b: _Builder, eyes: np.ndarray, reach: float, pool, threads: int) -> None:
+    """Fill the unmeasured entries of both masks in place (faces, then views, in chunks
+    over the threads)."""
+    parts = 4 * max(1, threads)
+    for sign, masks in ((1.0, b.front), (-1.0, b.back)):
+        if masks.shape[1] == 0:
+            continue
+        fill = np.empty(len(b.nc), np.uint8)
+        tables = (eyes, b.normals, b.nc, b.pos, sign)
+        jobs = [(*tables, reach, masks, lo, hi, fill) for lo, hi in _chunks(len(b.nc), parts)]
+        list(pool.map(lambda a: kern.grazing_fill(*a), jobs))
+        jobs = [(*tables, fill, masks, lo, hi) for lo, hi in _chunks(len(eyes), parts)]
+        list(pool.map(lambda a: kern.fill_rows(*a), jobs))
+
+
+def _chunks(n: int, parts: int) -> list[tuple[int, int]]:
+    step = max(1, -(-n // parts))
+    return [(lo, min(n, lo + step)) for lo in range(0, n, step)]

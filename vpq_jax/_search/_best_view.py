@@ -56,18 +56,20 @@ from .._measures._registry import (
 from .._progress import Report, reporter
 from .._soft._backend._host import model_sums
 from .._soft._finish import finish, pixel_scale
-from .._soft._model import DEFAULT_POINTS, SoftModel
+from .._soft._model import SoftModel
 from . import _minimise, _vmi
 from ._stages import Background, timed
 
 MEASURES = SEARCH_MEASURES  # `best_view`'s measures (the registry's searchable ones)
-# Occlusion rays (sample views x surface points) of the model `best_view` and
-# `select_views` build when none is given: a third of `SoftModel.build`'s default, since the
-# search only has to land near the optimum (the exact pass picks among the candidates).
-# On lucy (100k faces) 300, 500 and 800 sample views all ended within 0.3 % of range of the
-# best of 642 exact views, better than it for KL; the build takes 5-8 s instead of 21 s.
-SEARCH_RAY_BUDGET = 40_000_000
-SEARCH_MIN_SAMPLES = 300
+# The model `best_view` and `select_views` build when none is given refines its sample
+# views (`SoftModel.build(min_samples=...)`): from `SEARCH_MIN_SAMPLES` on, it doubles
+# them until the model's ranking of views stops changing, up to as many as
+# `SEARCH_MASK_BYTES` of masks allow (at most 2562, at least `SEARCH_FLOOR_SAMPLES`).
+# On the eight meshes of bench/soft_accuracy.py it stopped at 642 (lucy, chair, mug,
+# truck), 1284 (armadillo, bunny, knot) and 2562 (TestScene) views.
+SEARCH_MIN_SAMPLES = 642
+SEARCH_FLOOR_SAMPLES = 300
+SEARCH_MASK_BYTES = 2**28
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -189,21 +191,23 @@ def distance_bounds(distance) -> tuple[float, float]:
     return lo, hi
 
 
-def _search_samples(mesh: Mesh) -> int:
-    """Sample views of the default search model (see `SEARCH_RAY_BUDGET`)."""
-    points = max(mesh.num_faces, DEFAULT_POINTS)
-    return int(np.clip(SEARCH_RAY_BUDGET // points, SEARCH_MIN_SAMPLES, 2562))
+def _search_samples(mesh: Mesh) -> tuple[int, int]:
+    """(most, first) sample views of the default search model (see `SEARCH_MASK_BYTES`)."""
+    most = int(np.clip(SEARCH_MASK_BYTES // mesh.num_faces, SEARCH_FLOOR_SAMPLES, 2562))
+    return most, min(most, SEARCH_MIN_SAMPLES)
 
 
 def check_model(mesh: Mesh) -> None:
     """Raise now what `build_model` would raise before it allocates (`SoftModel.check`)."""
-    SoftModel.check(mesh, samples=_search_samples(mesh))
+    most, first = _search_samples(mesh)
+    SoftModel.check(mesh, samples=most, min_samples=first)
 
 
 def build_model(mesh: Mesh, distance: float = DEFAULT_DISTANCE_FACTOR) -> SoftModel:
     """The soft model `best_view` and `select_views` build by default (see
-    `SEARCH_RAY_BUDGET`), with its occlusion masks sampled at ``distance`` radii."""
-    return SoftModel.build(mesh, samples=_search_samples(mesh), distance=distance)
+    `SEARCH_MIN_SAMPLES`), with its occlusion masks sampled at ``distance`` radii."""
+    most, first = _search_samples(mesh)
+    return SoftModel.build(mesh, samples=most, min_samples=first, distance=distance)
 
 
 def model_for(mesh: Mesh, model: SoftModel | None, distance: float, report: Report) -> SoftModel:

@@ -115,6 +115,55 @@ class _Builder:
         return n, pairs
 
 
+class MaskBuild:
+    """Masks of the sample eyes ``eyes`` (normalised frame), decided level by level
+    (`levels`) in the coarse-to-fine order, which is the order of the rows: the first n
+    rows are the masks of a model of n sample views. Use as a context manager (it holds
+    the casting threads)."""
+
+    def __init__(self, mesh, eyes, order, closed, count, seed, threads=2, rays="adaptive"):
+        if rays not in RAYS:
+            raise ValueError(f"rays must be one of {RAYS}, got {rays!r}")
+        from .._exact._view import renderer
+
+        dirs = eyes / np.linalg.norm(eyes, axis=1, keepdims=True)
+        self.seq = coarse_to_fine(dirs)  # row r holds the sample eye eyes[seq[r]]
+        self.eyes = np.ascontiguousarray(eyes[self.seq], np.float64)
+        self.dirs = dirs[self.seq]
+        self.builder = _builder(mesh, self.eyes, order, closed, count, seed, renderer(mesh).scene)
+        self.rays, self.threads, self.stats = rays, max(1, int(threads)), MaskStats()
+        self.pool = ThreadPoolExecutor(self.threads)
+
+    def __enter__(self) -> MaskBuild:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.pool.shutdown()
+
+    def cast(self, lo: int, hi: int, reach: float) -> None:
+        """Decide rows ``lo:hi`` (one level: rows before ``lo`` are decided); eyes within
+        ``GRAZING * reach`` of a face's silhouette always cast."""
+        known = np.arange(lo if self.rays == "adaptive" else 0)
+        k = min(NEIGHBOURS, len(known))
+        dirs, eyes = self.dirs, self.eyes
+
+        def one(j: int) -> tuple[int, int]:
+            near = known[np.argsort(-(dirs[known] @ dirs[j]), kind="stable")[:k]]
+            return self.builder.view(j, eyes[j], eyes[near], near, GRAZING * reach)
+
+        for n, pairs in self.pool.map(one, range(lo, hi)):
+            self.stats.rays += n
+            self.stats.pairs += pairs
+
+    def masks(self, n: int, reach: float) -> tuple[np.ndarray, np.ndarray]:
+        """The front and back masks of the first ``n`` rows (views of the build's arrays),
+        their unmeasured entries filled from those rows alone."""
+        b = self.builder
+        front, back = b.front[:n], b.back[:n]
+        _fill(b, self.eyes[:n], front, back, reach, self.pool, self.threads)
+        return front, back
+
+
 def build_masks(
     mesh: Mesh,
     eyes: Float[np.ndarray, "views 3"],
@@ -128,29 +177,13 @@ def build_masks(
 ) -> tuple[UInt8[np.ndarray, "views faces"], UInt8[np.ndarray, "views faces_or_0"], MaskStats]:
     """Front and back masks (columns in the internal ``order``; (views, 0) back masks for
     a ``closed`` mesh), filled, from ``count`` surface points seen from the sample eyes
-    ``eyes`` (normalised frame), and what it cost."""
-    if rays not in RAYS:
-        raise ValueError(f"rays must be one of {RAYS}, got {rays!r}")
-    from .._exact._view import renderer
-
-    b = _builder(mesh, eyes, order, closed, count, seed, renderer(mesh).scene)
-    stats = MaskStats()
-    dirs = eyes / np.linalg.norm(eyes, axis=1, keepdims=True)
-    seq = coarse_to_fine(dirs)
-    with ThreadPoolExecutor(max(1, threads)) as pool:
+    ``eyes`` (normalised frame; rows in their order), and what it cost."""
+    with MaskBuild(mesh, eyes, order, closed, count, seed, threads, rays) as build:
         for lo, hi in levels(len(eyes)):
-            known = seq[:lo] if rays == "adaptive" else seq[:0]
-            k = min(NEIGHBOURS, len(known))
-
-            def one(j: int, known=known, k=k) -> tuple[int, int]:
-                near = known[np.argsort(-(dirs[known] @ dirs[j]), kind="stable")[:k]]
-                return b.view(j, eyes[j], eyes[near], near, GRAZING * reach)
-
-            for n, pairs in pool.map(one, seq[lo:hi]):
-                stats.rays += n
-                stats.pairs += pairs
-        _fill(b, eyes, reach, pool, threads)
-    return b.front, b.back, stats
+            build.cast(lo, hi, reach)
+        front, back = build.masks(len(eyes), reach)
+        rows = np.argsort(build.seq)
+        return front[rows], back[rows], build.stats
 
 
 ALIGN = 64  # bytes: XLA on CPU takes such a numpy buffer without copying it
@@ -188,11 +221,11 @@ def _builder(mesh, eyes, order, closed, count, seed, scene) -> _Builder:
     )
 
 
-def _fill(b: _Builder, eyes: np.ndarray, reach: float, pool, threads: int) -> None:
-    """Fill the unmeasured entries of both masks in place (faces, then views, in chunks
-    over the threads)."""
+def _fill(b: _Builder, eyes, front, back, reach: float, pool, threads: int) -> None:
+    """Fill the unmeasured entries of the masks ``front`` and ``back`` (rows of ``eyes``)
+    in place: faces, then views, in chunks over the threads."""
     parts = 4 * max(1, threads)
-    for sign, masks in ((1.0, b.front), (-1.0, b.back)):
+    for sign, masks in ((1.0, front), (-1.0, back)):
         if masks.shape[1] == 0:
             continue
         fill = np.empty(len(b.nc), np.uint8)

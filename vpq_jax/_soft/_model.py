@@ -43,7 +43,7 @@ from ._backend import _choose, _host, _jax
 from ._backend._choose import SWEEP_BACKENDS as SWEEP_BACKENDS
 from ._backend._layout import K
 from ._finish import faint_weight, pixel_scale, sums_to_measures
-from ._masks import RAYS, build_masks
+from ._masks import RAYS, MaskBuild, aligned_zeros, levels
 from ._occlusion import LEVELS, MaskBuilder, is_closed, sample_points
 from ._solid_angle import FaceTable, facing_back, signed_solid_angles, smooth_abs, split_faces
 
@@ -90,6 +90,7 @@ class SoftModel(eqx.Module):
         dtype=jnp.float32,
         threads: int = 2,
         rays: str = "adaptive",
+        min_samples: int | None = None,
     ) -> tuple[int, int]:
         """Check `build`'s arguments, that ``dtype`` can hold the mesh's frame and that the
         build fits in memory, before anything is allocated (`build` calls it; the CLI calls
@@ -102,6 +103,10 @@ class SoftModel(eqx.Module):
             raise ValueError(f"width must be >= 0, got {width}")
         if rays not in RAYS:
             raise ValueError(f"rays must be one of {RAYS}, got {rays!r}")
+        if min_samples is not None and (
+            not isinstance(min_samples, (int, np.integer)) or min_samples < k + 1
+        ):
+            raise ValueError(f"min_samples must be an integer > k = {k}, got {min_samples!r}")
         check_frame(mesh, dtype, "the soft model")
         count = _point_count(mesh, points)
         if samples is None:
@@ -126,6 +131,7 @@ class SoftModel(eqx.Module):
         dtype=jnp.float32,
         threads: int = 2,
         rays: str = "adaptive",
+        min_samples: int | None = None,
     ) -> SoftModel:
         """Precompute the model for ``mesh``.
 
@@ -152,45 +158,38 @@ class SoftModel(eqx.Module):
             threads: host threads casting the occlusion rays.
             rays: "adaptive" (default: a point casts from a sample view only where the
                 neighbouring sample views disagree, `_masks`) or "all" (every ray).
+            min_samples: if given, ``samples`` is the most sample views: the build
+                refines from ``min_samples`` (in doubling prefixes of a coarse-to-fine
+                order) and stops when the model no longer changes (`converged`).
         """
         samples, count = SoftModel.check(
             mesh, samples=samples, points=points, k=k, width=width, dtype=dtype,
-            threads=threads, rays=rays,
+            threads=threads, rays=rays, min_samples=min_samples,
         )  # fmt: skip
         exact_idx, point_idx = split_faces(mesh, form)
         order = np.concatenate([exact_idx, point_idx])
         t0 = time.perf_counter()
-        dirs = sample_directions(int(samples))
-        if kappa is None:
-            kappa = 2.0 / (4.0 * np.pi / samples)
         closed = is_closed(mesh)
-        front_m, back_m = _side_masks(
-            mesh, dirs, order, closed, count, seed, distance, threads, rays
-        )
         q = mesh.face_areas / mesh.face_areas.sum()
         log_q = np.log(np.where(q > 0, q, 1.0))
-        return SoftModel(
+        parts = dict(
             exact_faces=FaceTable.build(mesh, dtype, exact_idx),
             point_faces=FaceTable.build(mesh, dtype, point_idx),
             order=jnp.asarray(order, jnp.int32),
             inverse=jnp.asarray(np.argsort(order), jnp.int32),
             log_q=jnp.asarray(log_q[order], dtype),
             valid=jnp.asarray(~mesh.degenerate[order], dtype),
-            # device_put, not asarray: on the CPU it takes the aligned buffers, no copy
-            front_masks=jax.device_put(front_m),
-            back_masks=jax.device_put(back_m),
-            sample_dirs=jnp.asarray(dirs, dtype),
             center=jnp.asarray(mesh.center, dtype),
             radius=jnp.asarray(mesh.radius, dtype),
             closed=closed,
             n_exact=len(exact_idx),
             k=int(k),
-            kappa=float(kappa),
             form=form,
             width=float(width),
             resolution=int(resolution),
-            build_seconds=jnp.asarray(time.perf_counter() - t0, jnp.float32),
         )
+        args = (mesh, order, closed, count, seed, distance, threads, rays)
+        return _refine(parts, args, int(samples), min_samples, kappa, t0)
 
     def _magnitude(self, omega: Array, inv_scale: Array) -> Array:
         """|omega| smoothed at edge-on within ``width`` (plain |omega| for width 0)."""
@@ -435,27 +434,86 @@ def _point_count(mesh: Mesh, points: int | None) -> int:
     return max(mesh.num_faces, DEFAULT_POINTS) if points is None else int(points)
 
 
-def _side_masks(
-    mesh: Mesh,
-    dirs: Float[np.ndarray, "samples 3"],
-    order: Int[np.ndarray, " faces"],
-    closed: bool,
-    count: int,
-    seed: int,
-    distance: float,
-    threads: int,
-    rays: str,
-) -> tuple[UInt8[np.ndarray, "samples faces"], UInt8[np.ndarray, "samples faces_or_0"]]:
-    """The front and back masks of `SoftModel.build` (columns in the internal ``order``; no
-    back columns for a ``closed`` mesh) from ``count`` surface points seen from the sample
-    eyes ``center + distance * radius * dirs`` (`_masks.build_masks`)."""
-    # the k-neighbourhood spans ~1.5 sample spacings; moving an eye at distance D by an
-    # angle a changes n . (E - c) by at most D a
-    reach = 1.5 * distance * np.sqrt(4 * np.pi / len(dirs))
-    front, back, _ = build_masks(
-        mesh, distance * dirs, order, closed, count, seed, reach, threads, rays
+# `_refine` stops where a model of n sample views ranks the n / 2 sample eyes it added as
+# the model without them does, to this rank correlation (for each solid-angle measure).
+# Over the eight meshes of bench/soft_accuracy.py this stopped at 642 views on lucy, the
+# chair, the mug and the truck, 1284 on armadillo, the bunny and the knot, 2562 on the
+# TestScene; each then had rho >= 0.99 against the converged exact values (the README).
+CONVERGE_RHO = 0.99
+
+
+def _reach(distance: float, samples: int) -> float:
+    """How far (in n . (E - c)) the interpolation's k-neighbourhood reaches past a face's
+    silhouette: it spans ~1.5 sample spacings, and moving an eye at distance D by an angle
+    a changes n . (E - c) by at most D a."""
+    return 1.5 * distance * np.sqrt(4 * np.pi / samples)
+
+
+def _refine(parts: dict, args: tuple, samples: int, min_samples, kappa, t0) -> SoftModel:
+    """The model of ``samples`` sample views; or, with ``min_samples``, of the first prefix
+    of n >= ``min_samples`` rows (coarse to fine, `_masks.levels`) whose model agrees with
+    that of n / 2 rows at the n / 2 sample eyes between (`converged`), up to ``samples``."""
+    mesh, order, closed, count, seed, distance, threads, rays = args
+    dirs = sample_directions(samples)
+    with MaskBuild(mesh, distance * dirs, order, closed, count, seed, threads, rays) as mb:
+        model, before = None, None
+        for lo, hi in levels(samples):
+            mb.cast(lo, hi, _reach(distance, hi))
+            if hi < samples and (min_samples is None or 2 * hi < min_samples):
+                continue
+            new = _assemble(parts, mb, hi, distance, kappa, t0)
+            if before is not None and converged(before, _world_sweep(new, mb, lo, hi)):
+                return _own_masks(new) if hi < samples else new
+            model = new
+            if hi < samples:  # its values at the next level's eyes, before it is refilled
+                before = _world_sweep(model, mb, hi, min(samples, 2 * hi))
+        return model
+
+
+def _own_masks(model: SoftModel) -> SoftModel:
+    """``model`` with copies of its masks, which are the first rows of a larger build."""
+    copies = []
+    for m in (model.front_masks, model.back_masks):
+        out = aligned_zeros(m.shape)
+        out[...] = np.asarray(m)
+        copies.append(jax.device_put(out))
+    return eqx.tree_at(lambda m: (m.front_masks, m.back_masks), model, tuple(copies))
+
+
+def _world_sweep(model: SoftModel, mb: MaskBuild, lo: int, hi: int) -> dict:
+    """The solid-angle measures of ``model`` at the sample eyes of rows ``lo:hi``."""
+    eyes = np.asarray(model.center) + float(model.radius) * mb.eyes[lo:hi]
+    return jax.tree.map(np.asarray, model.sweep(eyes, names=SOLID_ANGLE_MEASURES))
+
+
+def converged(before: dict, after: dict, rho: float = CONVERGE_RHO) -> bool:
+    """Whether two models rank the same eyes alike: for each measure, the rank correlation
+    of their values is at least ``rho`` (values constant over the eyes agree)."""
+    return all(rank_correlation(before[name], new) >= rho for name, new in after.items())
+
+
+def rank_correlation(a: Float[np.ndarray, " n"], b: Float[np.ndarray, " n"]) -> float:
+    """Spearman's rho of ``a`` and ``b`` (ties broken by position; 1 if either is
+    constant)."""
+    ra, rb = (np.argsort(np.argsort(x, kind="stable")).astype(np.float64) for x in (a, b))
+    if np.ptp(a) == 0 or np.ptp(b) == 0:
+        return 1.0
+    return float(np.corrcoef(ra, rb)[0, 1])
+
+
+def _assemble(parts: dict, mb: MaskBuild, n: int, distance: float, kappa, t0) -> SoftModel:
+    """The model of the first ``n`` rows of ``mb`` (masks filled for them)."""
+    front, back = mb.masks(n, _reach(distance, n))
+    dtype = parts["center"].dtype
+    return SoftModel(
+        **parts,
+        # device_put, not asarray: on the CPU it takes the aligned buffers, no copy
+        front_masks=jax.device_put(front),
+        back_masks=jax.device_put(back),
+        sample_dirs=jnp.asarray(mb.dirs[:n], dtype),
+        kappa=float(2.0 / (4.0 * np.pi / n) if kappa is None else kappa),
+        build_seconds=jnp.asarray(time.perf_counter() - t0, jnp.float32),
     )
-    return front, back
 
 
 def _check_names(names: tuple[str, ...]) -> None:

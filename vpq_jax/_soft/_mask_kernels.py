@@ -15,15 +15,15 @@ JIT = dict(cache=True, nogil=True, error_model="numpy")
 
 
 @nb.njit(**JIT)
-def facing(eye, normals, nc, out):
-    """n_i . (eye - c_i) of every face (``nc`` = n_i . c_i), into ``out``."""
+def facing(eye, nx, ny, nz, nc, out):
+    """n_i . (eye - c_i) of every face (normals ``nx, ny, nz``, ``nc`` = n_i . c_i)."""
     for i in range(len(nc)):
-        out[i] = normals[i, 0] * eye[0] + normals[i, 1] * eye[1] + normals[i, 2] * eye[2] - nc[i]
+        out[i] = nx[i] * eye[0] + ny[i] * eye[1] + nz[i] * eye[2] - nc[i]
 
 
 @nb.njit(**JIT)
 def plan_rays(
-    eye, near_eyes, near_rows, bits, points, owner, normals, nc, closed, margin, offset, out
+    eye, near_eyes, near_rows, bits, points, owner, nx, ny, nz, nc, closed, margin, offset, out
 ):
     """The points whose visibility from ``eye`` must be cast, and the bits of the others.
 
@@ -47,13 +47,11 @@ def plan_rays(
         f = owner[p]
         if f != last_face:  # the decision for a face's side is the same for its points
             last_face = f
-            s = normals[f, 0] * eye[0] + normals[f, 1] * eye[1] + normals[f, 2] * eye[2] - nc[f]
+            s = nx[f] * eye[0] + ny[f] * eye[1] + nz[f] * eye[2] - nc[f]
             infer = m > 0 and abs(s) > margin
             for j in range(m):
                 e = near_eyes[j]
-                side_near[j] = (
-                    normals[f, 0] * e[0] + normals[f, 1] * e[1] + normals[f, 2] * e[2] - nc[f]
-                )
+                side_near[j] = nx[f] * e[0] + ny[f] * e[1] + nz[f] * e[2] - nc[f]
                 if (side_near[j] > 0) != (s > 0) or side_near[j] == 0:
                     infer = False
         if closed and s <= 0:
@@ -116,39 +114,45 @@ def face_levels(row, starts, side, pos, levels, front, back):
 
 
 @nb.njit(**JIT)
-def grazing_fill(eyes, normals, nc, pos, sign, reach, masks, lo, hi, out):
+def grazing_fill(eyes, nx, ny, nz, nc, pos, sign, reach, masks, lo, hi, out):
     """For faces ``lo:hi``: the value an unmeasured entry of the side ``sign`` (+1 front,
-    -1 back) gets (the rule of `_occlusion`'s docstring): the mean measured level over the sample
-    eyes near its silhouette (0 < sign n . (E - c) < ``reach``), else over all measuring
-    eyes, else 0; into ``out[f]``."""
-    for f in range(lo, hi):
-        n_near, near_sum, n_all, all_sum = 0, 0, 0, 0
-        c = pos[f]
-        for j in range(len(eyes)):
-            e = eyes[j]
-            s = sign * (normals[f, 0] * e[0] + normals[f, 1] * e[1] + normals[f, 2] * e[2] - nc[f])
-            if s > 0:
-                v = np.int64(masks[j, c])
-                n_all += 1
-                all_sum += v
-                if s < reach:
-                    n_near += 1
-                    near_sum += v
-        if n_near > 0:
-            out[f] = np.uint8(np.rint(near_sum / n_near))
-        elif n_all > 0:
-            out[f] = np.uint8(np.rint(all_sum / n_all))
+    -1 back) gets (the rule of `_occlusion`'s docstring): the mean measured level over the
+    sample eyes near its silhouette (0 < sign n . (E - c) < ``reach``), else over all
+    measuring eyes, else 0; into ``out[f]``. Row by row (the masks' memory order) and
+    branch-free (3.4x faster than with branches on lucy)."""
+    n = hi - lo
+    n_near, n_all = np.zeros(n, np.int64), np.zeros(n, np.int64)
+    near_sum, all_sum = np.zeros(n, np.int64), np.zeros(n, np.int64)
+    for j in range(len(eyes)):
+        ex, ey, ez = sign * eyes[j, 0], sign * eyes[j, 1], sign * eyes[j, 2]
+        row = masks[j]
+        for i in range(n):
+            f = lo + i
+            s = nx[f] * ex + ny[f] * ey + nz[f] * ez - sign * nc[f]
+            v = np.int64(row[pos[f]])
+            measured = s > 0
+            near = measured and s < reach
+            n_all[i] += measured
+            all_sum[i] += v * measured
+            n_near[i] += near
+            near_sum[i] += v * near
+    for i in range(n):
+        if n_near[i] > 0:
+            out[lo + i] = np.uint8(np.rint(near_sum[i] / n_near[i]))
+        elif n_all[i] > 0:
+            out[lo + i] = np.uint8(np.rint(all_sum[i] / n_all[i]))
         else:
-            out[f] = np.uint8(0)
+            out[lo + i] = np.uint8(0)
 
 
 @nb.njit(**JIT)
-def fill_rows(eyes, normals, nc, pos, sign, fill, masks, j0, j1):
+def fill_rows(eyes, nx, ny, nz, nc, pos, sign, fill, masks, j0, j1):
     """Write ``fill[f]`` into the entries of sample eyes ``j0:j1`` that do not measure the
     side ``sign`` of face f (sign n . (E - c) <= 0)."""
     for j in range(j0, j1):
-        e = eyes[j]
+        ex, ey, ez = sign * eyes[j, 0], sign * eyes[j, 1], sign * eyes[j, 2]
+        row = masks[j]
         for f in range(len(nc)):
-            s = sign * (normals[f, 0] * e[0] + normals[f, 1] * e[1] + normals[f, 2] * e[2] - nc[f])
-            if s <= 0:
-                masks[j, pos[f]] = fill[f]
+            s = nx[f] * ex + ny[f] * ey + nz[f] * ez - sign * nc[f]
+            c = pos[f]
+            row[c] = fill[f] if s <= 0 else row[c]

@@ -79,7 +79,9 @@ class _Builder:
     points: Float[np.ndarray, "points 3"]
     owner: Int[np.ndarray, " points"]
     starts: Int[np.ndarray, " faces_plus_1"]
-    normals: Float[np.ndarray, "faces 3"]
+    nx: Float[np.ndarray, " faces"]  # the face normals' components
+    ny: Float[np.ndarray, " faces"]
+    nz: Float[np.ndarray, " faces"]
     nc: Float[np.ndarray, " faces"]
     pos: Int[np.ndarray, " faces"]
     closed: bool
@@ -101,13 +103,13 @@ class _Builder:
         )
         n = kern.plan_rays(
             eye, near_eyes, near_rows, self.bits, self.points, self.owner,
-            self.normals, self.nc, self.closed, margin, OFFSET, out,
+            self.nx, self.ny, self.nz, self.nc, self.closed, margin, OFFSET, out,
         )  # fmt: skip
         if n:
             hits = self.scene.run(out[2][:n], out[3][:n], dists=out[4][:n], query="OCCLUDED")
             kern.record_rays(np.asarray(hits), out[1], n, self.bits[j])
         side = np.empty(len(self.nc))
-        kern.facing(eye, self.normals, self.nc, side)
+        kern.facing(eye, self.nx, self.ny, self.nz, self.nc, side)
         kern.face_levels(
             self.bits[j], self.starts, side, self.pos, LEVELS, self.front[j], self.back[j]
         )
@@ -211,7 +213,9 @@ def _builder(mesh, eyes, order, closed, count, seed, scene) -> _Builder:
         points=np.ascontiguousarray(pts, np.float64),
         owner=owner.astype(np.int64),
         starts=np.concatenate([[0], np.cumsum(np.bincount(owner, minlength=faces))]),
-        normals=normals,
+        nx=np.ascontiguousarray(normals[:, 0]),
+        ny=np.ascontiguousarray(normals[:, 1]),
+        nz=np.ascontiguousarray(normals[:, 2]),
         nc=np.einsum("ij,ij->i", normals, centroids),
         pos=pos,
         closed=closed,
@@ -229,7 +233,7 @@ def _fill(b: _Builder, eyes, front, back, reach: float, pool, threads: int) -> N
         if masks.shape[1] == 0:
             continue
         fill = np.empty(len(b.nc), np.uint8)
-        tables = (eyes, b.normals, b.nc, b.pos, sign)
+        tables = (eyes, b.nx, b.ny, b.nz, b.nc, b.pos, sign)
         jobs = [(*tables, reach, masks, lo, hi, fill) for lo, hi in _chunks(len(b.nc), parts)]
         list(pool.map(lambda a: kern.grazing_fill(*a), jobs))
         jobs = [(*tables, fill, masks, lo, hi) for lo, hi in _chunks(len(eyes), parts)]

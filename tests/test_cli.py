@@ -10,6 +10,7 @@ import re
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import matplotlib
@@ -302,7 +303,9 @@ def test_best_view_json(tmp_path: Path, capsys) -> None:
         "--json",
         "--quiet",
     ]
+    t0 = time.perf_counter()
     assert main(argv) == 0
+    wall = time.perf_counter() - t0
     record = json.loads(capsys.readouterr().out)  # the JSON document alone on stdout
     assert record["measure"] == "entropy" and record["maximise"] is True
     assert record["exact_value"] == pytest.approx(record["exact"]["entropy"])
@@ -310,6 +313,11 @@ def test_best_view_json(tmp_path: Path, capsys) -> None:
     assert math.isfinite(record["exact_error"]) and record["exact_error"] > 0
     assert len(record["starts"]) == 4
     assert _files(out) == ["best.png", "result.json", "sphere.png"]
+    # every stage's time, each within the call's wall time (bench/cold.py reads them)
+    stages = ("load", "build", "starts", "optimise", "rescore", "pictures")
+    assert set(stages) <= set(record["timings"])
+    assert all(0 <= record["timings"][k] < wall for k in stages)
+    assert sum(record["timings"][k] for k in stages) < wall
 
 
 def test_select_threshold(tmp_path: Path, capsys) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import time
 from typing import Any
 
 from .._measures._registry import SEARCH_MEASURES
@@ -44,7 +45,7 @@ def check(args: argparse.Namespace) -> None:
         raise ValueError(f"starts must be an integer >= 1, got {args.starts}")
 
 
-def best_view(mesh, args: argparse.Namespace, model, tmp: str) -> dict[str, Any]:
+def best_view(mesh, args: argparse.Namespace, model, tmp: str, shared: dict) -> dict[str, Any]:
     """Best view of ``mesh``; writes best.png, sphere.png and result.json into ``tmp``."""
     import vpq_jax
 
@@ -64,6 +65,7 @@ def best_view(mesh, args: argparse.Namespace, model, tmp: str) -> dict[str, Any]
         )
     finally:
         stages.close()
+    t0 = time.perf_counter()
     save_image(os.path.join(tmp, "best.png"), shade(mesh, res.view))
     plot_search(
         res,
@@ -72,6 +74,7 @@ def best_view(mesh, args: argparse.Namespace, model, tmp: str) -> dict[str, Any]
         f"{mesh.name}: best view search ({res.measure})",
     )
     record = {"mesh": mesh.name, "faces": mesh.num_faces, **res.to_dict()}
+    record["timings"] = {**shared, **res.timings, "pictures": time.perf_counter() - t0}
     write_json(tmp, "result.json", record)
     if args.json:  # stdout is the JSON document alone
         return record

@@ -356,8 +356,9 @@ def finish(args: argparse.Namespace, document: Any, names: Sequence[str], t0: fl
 @dataclass(frozen=True)
 class Search:
     """One search of `search_job`: ``check(args)`` before any work, then
-    ``run(mesh, args, model, tmp) -> record`` (its files written into ``tmp``, its lines
-    printed unless ``--json``); ``key`` names its record when a job has several."""
+    ``run(mesh, args, model, tmp, shared) -> record`` (its files written into ``tmp``, its
+    lines printed unless ``--json``; ``shared``: the seconds of the shared stages, load and
+    build, for its record's timings); ``key`` names its record when a job has several."""
 
     key: str
     check: Callable[[argparse.Namespace], None]
@@ -376,13 +377,16 @@ def search_job(args: argparse.Namespace, searches: Sequence[Search]) -> int:
     distance_bounds(args.distance)
     for search in searches:
         search.check(args)
+    t_load = time.perf_counter()
     mesh = load(args.mesh)
     t0 = time.perf_counter()
     model = soft_model(mesh, args.distance, args.quiet)
+    shared = {"load": t0 - t_load, "build": time.perf_counter() - t0}
     records = {}
     with staged(args.out) as tmp:
         for search in searches:
-            records[search.key] = search.run(mesh, args, model, tmp)
+            # the shared stages' times, in the record the search writes as result.json
+            records[search.key] = search.run(mesh, args, model, tmp, shared)
     names = [f for search in searches for f in search.files]
     finish(args, records if len(records) > 1 else next(iter(records.values())), names, t0)
     return 0

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import time
 from typing import Any
 
 from ._common import (
@@ -59,11 +60,13 @@ def check(args: argparse.Namespace) -> None:
     check_selection(args.n, args.threshold, args.max_views, args.candidates, args.max_n)
 
 
-def select(mesh, args: argparse.Namespace, model, tmp: str) -> dict[str, Any]:
+def select(mesh, args: argparse.Namespace, model, tmp: str, shared: dict) -> dict[str, Any]:
     """View selection; writes views.png, kl_curve.png and selection.json into ``tmp``."""
     sel = _select(mesh, args, model)
+    t0 = time.perf_counter()
     _pictures(mesh, args, sel, tmp)
     record = {"mesh": mesh.name, "faces": mesh.num_faces, **sel.to_dict()}
+    record["timings"] = {**shared, **record["timings"], "pictures": time.perf_counter() - t0}
     write_json(tmp, "selection.json", record)
     if args.json:  # stdout is the JSON document alone
         return record

@@ -15,13 +15,6 @@ JIT = dict(cache=True, nogil=True, error_model="numpy")
 
 
 @nb.njit(**JIT)
-def facing(eye, nx, ny, nz, nc, out):
-    """n_i . (eye - c_i) of every face (normals ``nx, ny, nz``, ``nc`` = n_i . c_i)."""
-    for i in range(len(nc)):
-        out[i] = nx[i] * eye[0] + ny[i] * eye[1] + nz[i] * eye[2] - nc[i]
-
-
-@nb.njit(**JIT)
 def plan_rays(
     eye, near_eyes, near_rows, bits, points, owner, nx, ny, nz, nc, closed, margin, offset, out
 ):
@@ -35,10 +28,11 @@ def plan_rays(
     is what `grazing_fill` fills the other side with); otherwise (or without neighbours)
     it is cast.
     ``out`` = (row of bits to fill, cast indices, ray origins, directions, lengths; float32
-    rays start ``offset`` towards the eye). Returns the number of rays."""
+    rays start ``offset`` towards the eye). Returns (rays, points that needed an answer)."""
     row, idx, org, dirs, dists = out
     row[:] = 0
     n = 0
+    pairs = 0
     m = len(near_rows)
     side_near = np.empty(m, np.float64)
     last_face = -1
@@ -56,6 +50,7 @@ def plan_rays(
                     infer = False
         if closed and s <= 0:
             continue
+        pairs += 1
         byte, bit = p >> 3, np.uint8(1 << (p & 7))
         if infer:
             b0 = bits[near_rows[0], byte] & bit
@@ -78,7 +73,7 @@ def plan_rays(
         dirs[n, 0], dirs[n, 1], dirs[n, 2] = d0, d1, d2
         dists[n] = dist - offset
         n += 1
-    return n
+    return n, pairs
 
 
 @nb.njit(**JIT)
@@ -91,10 +86,10 @@ def record_rays(hits, idx, n, row):
 
 
 @nb.njit(**JIT)
-def face_levels(row, starts, side, pos, levels, front, back):
-    """The visible fraction of every face from one eye, as uint8 levels, from the bits
+def face_levels(row, starts, eye, nx, ny, nz, nc, pos, levels, front, back):
+    """The visible fraction of every face from ``eye``, as uint8 levels, from the bits
     ``row`` of its points (``starts``: CSR offsets of each face's points): into the front
-    row where the eye sees the face's front (``side`` > 0), else into the back row (if
+    row where the eye sees the face's front (n . (E - c) > 0), else into the back row (if
     any: open meshes) where it sees the back (< 0), at the face's internal column
     ``pos``. Entries of the side not seen are left for `fill_rows`."""
     has_back = back.shape[0] > 0
@@ -107,9 +102,10 @@ def face_levels(row, starts, side, pos, levels, front, back):
             for p in range(a, b):
                 seen += (row[p >> 3] >> (p & 7)) & 1
             v = np.uint8(np.rint(seen * levels / (b - a)))
-        if side[f] > 0:
+        side = nx[f] * eye[0] + ny[f] * eye[1] + nz[f] * eye[2] - nc[f]
+        if side > 0:
             front[pos[f]] = v
-        elif side[f] < 0 and has_back:
+        elif side < 0 and has_back:
             back[pos[f]] = v
 
 

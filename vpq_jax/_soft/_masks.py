@@ -2,8 +2,8 @@
 arrays.
 
 The sample views are ordered coarse to fine (greedy farthest-point order: every prefix is
-spread over the sphere) and processed in levels: the first `COARSE_SHARE` of them, then
-prefixes doubling in size. From the views of the first level every point casts its ray.
+spread over the sphere) and processed in levels, prefixes doubling in size from a few
+dozen (`levels`). From the views of the first level every point casts its ray.
 In a later level a point casts only where its neighbouring, already decided sample views
 disagree: if the `NEIGHBOURS` nearest of them all see the same side of its face as this
 view and agree on whether the point sees them, the point takes that answer without a
@@ -23,6 +23,7 @@ it) in place.
 from __future__ import annotations
 
 import dataclasses
+import threading
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -33,8 +34,7 @@ from . import _mask_kernels as kern
 from ._occlusion import LEVELS, OFFSET, sample_points
 
 NEIGHBOURS = 3  # decided sample views a point's answer is inferred from
-COARSE_SHARE = 8  # the first level is 1/8 of the sample views (at least `COARSE_MIN`)
-COARSE_MIN = 32
+COARSE_MIN = 32  # the first level has at most twice as many sample views
 RAYS = ("adaptive", "all")
 # eyes within GRAZING * reach of a face's silhouette always cast (see `plan_rays`)
 GRAZING = 1.0
@@ -61,14 +61,18 @@ def coarse_to_fine(dirs: Float[np.ndarray, "m 3"]) -> Int[np.ndarray, " m"]:
     return order
 
 
-def levels(m: int) -> list[tuple[int, int]]:
-    """[lo, hi) ranges of the coarse-to-fine order processed together."""
-    hi = min(m, max(COARSE_MIN, -(-m // COARSE_SHARE)))
-    out = [(0, hi)]
-    while hi < m:
-        lo, hi = hi, min(m, 2 * hi)
-        out.append((lo, hi))
-    return out
+def levels(m: int, base: int | None = None) -> list[tuple[int, int]]:
+    """[lo, hi) ranges of the coarse-to-fine order processed together: prefixes that
+    double up to ``base`` (default ``m``) from at most 2 * `COARSE_MIN`, then on up to
+    ``m``. A model can stop at any prefix (`SoftModel.build(min_samples=base)`)."""
+    base = m if base is None else min(int(base), m)
+    down = [base]
+    while down[-1] > 2 * COARSE_MIN:
+        down.append(-(-down[-1] // 2))
+    his = down[::-1]
+    while his[-1] < m:
+        his.append(min(m, 2 * his[-1]))
+    return list(zip([0, *his[:-1]], his, strict=True))
 
 
 @dataclasses.dataclass
@@ -88,33 +92,38 @@ class _Builder:
     bits: UInt8[np.ndarray, "views bytes"]
     front: UInt8[np.ndarray, "views faces"]
     back: UInt8[np.ndarray, "views faces_or_0"]
+    local: threading.local = dataclasses.field(default_factory=threading.local)
 
     def view(
         self, j: int, eye: np.ndarray, near_eyes: np.ndarray, near_rows: np.ndarray, margin: float
     ) -> tuple[int, int]:
         """Decide row ``j`` of the bits and the masks; returns (rays cast, pairs)."""
-        p = len(self.owner)
-        out = (
-            self.bits[j],
-            np.empty(p, np.int64),
-            np.empty((p, 3), np.float32),
-            np.empty((p, 3), np.float32),
-            np.empty(p, np.float32),
-        )
-        n = kern.plan_rays(
+        out = (self.bits[j], *self._buffers())
+        n, pairs = kern.plan_rays(
             eye, near_eyes, near_rows, self.bits, self.points, self.owner,
             self.nx, self.ny, self.nz, self.nc, self.closed, margin, OFFSET, out,
         )  # fmt: skip
         if n:
             hits = self.scene.run(out[2][:n], out[3][:n], dists=out[4][:n], query="OCCLUDED")
             kern.record_rays(np.asarray(hits), out[1], n, self.bits[j])
-        side = np.empty(len(self.nc))
-        kern.facing(eye, self.nx, self.ny, self.nz, self.nc, side)
         kern.face_levels(
-            self.bits[j], self.starts, side, self.pos, LEVELS, self.front[j], self.back[j]
-        )
-        pairs = int(np.count_nonzero(side[self.owner] > 0)) if self.closed else p
+            self.bits[j], self.starts, eye, self.nx, self.ny, self.nz, self.nc, self.pos,
+            LEVELS, self.front[j], self.back[j],
+        )  # fmt: skip
         return n, pairs
+
+    def _buffers(self) -> tuple[np.ndarray, ...]:
+        """This thread's ray buffers (cast indices, origins, directions, lengths)."""
+        held = getattr(self.local, "buffers", None)
+        if held is None:
+            p = len(self.owner)
+            held = self.local.buffers = (
+                np.empty(p, np.int64),
+                np.empty((p, 3), np.float32),
+                np.empty((p, 3), np.float32),
+                np.empty(p, np.float32),
+            )
+        return held
 
 
 class MaskBuild:
@@ -145,13 +154,14 @@ class MaskBuild:
     def cast(self, lo: int, hi: int, reach: float) -> None:
         """Decide rows ``lo:hi`` (one level: rows before ``lo`` are decided); eyes within
         ``GRAZING * reach`` of a face's silhouette always cast."""
-        known = np.arange(lo if self.rays == "adaptive" else 0)
-        k = min(NEIGHBOURS, len(known))
+        known = lo if self.rays == "adaptive" else 0
+        k = min(NEIGHBOURS, known)
         dirs, eyes = self.dirs, self.eyes
+        near = np.argsort(-(dirs[lo:hi] @ dirs[:known].T), axis=1, kind="stable")[:, :k]
 
         def one(j: int) -> tuple[int, int]:
-            near = known[np.argsort(-(dirs[known] @ dirs[j]), kind="stable")[:k]]
-            return self.builder.view(j, eyes[j], eyes[near], near, GRAZING * reach)
+            rows = near[j - lo]
+            return self.builder.view(j, eyes[j], eyes[rows], rows, GRAZING * reach)
 
         for n, pairs in self.pool.map(one, range(lo, hi)):
             self.stats.rays += n

@@ -457,7 +457,7 @@ def _refine(parts: dict, args: tuple, samples: int, min_samples, kappa, t0) -> S
     dirs = sample_directions(samples)
     with MaskBuild(mesh, distance * dirs, order, closed, count, seed, threads, rays) as mb:
         model, before = None, None
-        for lo, hi in levels(samples):
+        for lo, hi in levels(samples, min_samples):
             mb.cast(lo, hi, _reach(distance, hi))
             if hi < samples and (min_samples is None or 2 * hi < min_samples):
                 continue

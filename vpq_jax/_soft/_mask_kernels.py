@@ -16,63 +16,64 @@ JIT = dict(cache=True, nogil=True, error_model="numpy")
 
 @nb.njit(**JIT)
 def plan_rays(
-    eye, near_eyes, near_rows, bits, points, owner, nx, ny, nz, nc, closed, margin, offset, out
+    eye, near_eyes, near_rows, bits, points, starts, nx, ny, nz, nc, closed, margin, offset, out
 ):
     """The points whose visibility from ``eye`` must be cast, and the bits of the others.
 
     A point whose face's side towards ``eye`` is the back of a closed mesh is not visible
     (bit 0, no ray). Another point takes the bit its neighbouring sample eyes
-    ``near_eyes`` (rows ``near_rows`` of ``bits``, already decided) agree on, if they all
-    see the same side of its face as ``eye`` and ``eye`` is not within ``margin`` of the
-    face's silhouette (|n . (E - c)| > margin: visibility at grazing is ragged, and it
-    is what `grazing_fill` fills the other side with); otherwise (or without neighbours)
-    it is cast.
+    ``near_eyes`` (at most 3: rows ``near_rows`` of ``bits``, already decided) agree on,
+    if they all see the same side of its face as ``eye`` and ``eye`` is not within
+    ``margin`` of the face's silhouette (|n . (E - c)| > margin: visibility at grazing is
+    ragged, and it is what `grazing_fill` fills the other side with); otherwise (or
+    without neighbours) it is cast. ``starts``: CSR offsets of each face's points.
     ``out`` = (row of bits to fill, cast indices, ray origins, directions, lengths; float32
-    rays start ``offset`` towards the eye). Returns (rays, points that needed an answer)."""
+    rays start ``offset`` towards the eye). Returns (rays, points that needed an answer).
+    """
     row, idx, org, dirs, dists = out
     row[:] = 0
-    n = 0
-    pairs = 0
     m = len(near_rows)
-    side_near = np.empty(m, np.float64)
-    last_face = -1
-    infer = False
-    for p in range(len(owner)):
-        f = owner[p]
-        if f != last_face:  # the decision for a face's side is the same for its points
-            last_face = f
-            s = nx[f] * eye[0] + ny[f] * eye[1] + nz[f] * eye[2] - nc[f]
-            infer = m > 0 and abs(s) > margin
-            for j in range(m):
-                e = near_eyes[j]
-                side_near[j] = nx[f] * e[0] + ny[f] * e[1] + nz[f] * e[2] - nc[f]
-                if (side_near[j] > 0) != (s > 0) or side_near[j] == 0:
-                    infer = False
+    # the neighbours as scalars (a missing one repeats the first: the same answer)
+    e0, e1, e2 = eye[0], eye[1], eye[2]
+    a = near_eyes[0] if m > 0 else eye
+    b = near_eyes[1] if m > 1 else a
+    c = near_eyes[2] if m > 2 else a
+    ra = near_rows[0] if m > 0 else 0
+    rb = near_rows[1] if m > 1 else ra
+    rc = near_rows[2] if m > 2 else ra
+    n, pairs = 0, 0
+    for f in range(len(nc)):
+        s = nx[f] * e0 + ny[f] * e1 + nz[f] * e2 - nc[f]
         if closed and s <= 0:
             continue
-        pairs += 1
-        byte, bit = p >> 3, np.uint8(1 << (p & 7))
-        if infer:
-            b0 = bits[near_rows[0], byte] & bit
-            same = True
-            for j in range(1, m):
-                if (bits[near_rows[j], byte] & bit) != b0:
-                    same = False
-                    break
-            if same:
-                if b0:
-                    row[byte] |= bit
-                continue
-        d0, d1, d2 = eye[0] - points[p, 0], eye[1] - points[p, 1], eye[2] - points[p, 2]
-        dist = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-        d0, d1, d2 = d0 / dist, d1 / dist, d2 / dist
-        idx[n] = p
-        org[n, 0] = points[p, 0] + offset * d0
-        org[n, 1] = points[p, 1] + offset * d1
-        org[n, 2] = points[p, 2] + offset * d2
-        dirs[n, 0], dirs[n, 1], dirs[n, 2] = d0, d1, d2
-        dists[n] = dist - offset
-        n += 1
+        sa = nx[f] * a[0] + ny[f] * a[1] + nz[f] * a[2] - nc[f]
+        sb = nx[f] * b[0] + ny[f] * b[1] + nz[f] * b[2] - nc[f]
+        sc = nx[f] * c[0] + ny[f] * c[1] + nz[f] * c[2] - nc[f]
+        front = s > 0
+        infer = (
+            m > 0
+            and abs(s) > margin
+            and (sa > 0) == front and (sb > 0) == front and (sc > 0) == front
+            and sa != 0 and sb != 0 and sc != 0
+        )  # fmt: skip
+        for p in range(starts[f], starts[f + 1]):
+            pairs += 1
+            byte, bit = p >> 3, np.uint8(1 << (p & 7))
+            if infer:
+                va = bits[ra, byte] & bit
+                if (bits[rb, byte] & bit) == va and (bits[rc, byte] & bit) == va:
+                    row[byte] |= va
+                    continue
+            d0, d1, d2 = e0 - points[p, 0], e1 - points[p, 1], e2 - points[p, 2]
+            dist = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+            d0, d1, d2 = d0 / dist, d1 / dist, d2 / dist
+            idx[n] = p
+            org[n, 0] = points[p, 0] + offset * d0
+            org[n, 1] = points[p, 1] + offset * d1
+            org[n, 2] = points[p, 2] + offset * d2
+            dirs[n, 0], dirs[n, 1], dirs[n, 2] = d0, d1, d2
+            dists[n] = dist - offset
+            n += 1
     return n, pairs
 
 
@@ -97,6 +98,8 @@ def face_levels(row, starts, eye, nx, ny, nz, nc, pos, levels, front, back):
         a, b = starts[f], starts[f + 1]
         if b == a:
             v = np.uint8(0)
+        elif b == a + 1:
+            v = np.uint8(levels * ((row[a >> 3] >> (a & 7)) & 1))
         else:
             seen = 0
             for p in range(a, b):

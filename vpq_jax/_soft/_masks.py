@@ -33,7 +33,7 @@ from .._geometry._mesh import Mesh
 from . import _mask_kernels as kern
 from ._occlusion import LEVELS, OFFSET, sample_points
 
-NEIGHBOURS = 3  # decided sample views a point's answer is inferred from
+NEIGHBOURS = 3  # decided sample views a point's answer is inferred from (at most 3)
 COARSE_MIN = 32  # the first level has at most twice as many sample views
 RAYS = ("adaptive", "all")
 # eyes within GRAZING * reach of a face's silhouette always cast (see `plan_rays`)
@@ -100,7 +100,7 @@ class _Builder:
         """Decide row ``j`` of the bits and the masks; returns (rays cast, pairs)."""
         out = (self.bits[j], *self._buffers())
         n, pairs = kern.plan_rays(
-            eye, near_eyes, near_rows, self.bits, self.points, self.owner,
+            eye, near_eyes, near_rows, self.bits, self.points, self.starts,
             self.nx, self.ny, self.nz, self.nc, self.closed, margin, OFFSET, out,
         )  # fmt: skip
         if n:
@@ -204,7 +204,8 @@ ALIGN = 64  # bytes: XLA on CPU takes such a numpy buffer without copying it
 def aligned_zeros(shape: tuple[int, int]) -> UInt8[np.ndarray, "rows cols"]:
     """A zeroed uint8 array whose data starts on an `ALIGN`-byte boundary, so that
     `jax.device_put` on the CPU uses its buffer rather than a copy (the masks are the
-    model's largest arrays: one copy would double the build's peak)."""
+    model's largest arrays: one copy would double the build's peak). Zeroed by the
+    allocator (calloc): rows never written take no memory."""
     n = int(np.prod(shape))
     raw = np.zeros(n + ALIGN, np.uint8)
     lo = (-raw.ctypes.data) % ALIGN

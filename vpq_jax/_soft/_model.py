@@ -43,7 +43,7 @@ from ._backend import _choose, _host, _jax
 from ._backend._choose import SWEEP_BACKENDS as SWEEP_BACKENDS
 from ._backend._layout import K
 from ._finish import faint_weight, pixel_scale, sums_to_measures
-from ._masks import RAYS, MaskBuild, aligned_zeros, levels
+from ._masks import RAYS, MaskBuild, levels
 from ._occlusion import LEVELS, MaskBuilder, is_closed, sample_points
 from ._solid_angle import FaceTable, facing_back, signed_solid_angles, smooth_abs, split_faces
 
@@ -457,27 +457,20 @@ def _refine(parts: dict, args: tuple, samples: int, min_samples, kappa, t0) -> S
     dirs = sample_directions(samples)
     with MaskBuild(mesh, distance * dirs, order, closed, count, seed, threads, rays) as mb:
         model, before = None, None
-        for lo, hi in levels(samples, min_samples):
+        steps = levels(samples, min_samples)
+        for i, (lo, hi) in enumerate(steps):
+            # the band of this level's model (a fixed band, the final model's, let coarse
+            # levels infer more: 9 % fewer rays on lucy, but a 2.3 % regret on the chair)
             mb.cast(lo, hi, _reach(distance, hi))
             if hi < samples and (min_samples is None or 2 * hi < min_samples):
                 continue
             new = _assemble(parts, mb, hi, distance, kappa, t0)
             if before is not None and converged(before, _world_sweep(new, mb, lo, hi)):
-                return _own_masks(new) if hi < samples else new
+                return new  # the rows past hi were never written: no pages behind them
             model = new
             if hi < samples:  # its values at the next level's eyes, before it is refilled
-                before = _world_sweep(model, mb, hi, min(samples, 2 * hi))
+                before = _world_sweep(model, mb, *steps[i + 1])
         return model
-
-
-def _own_masks(model: SoftModel) -> SoftModel:
-    """``model`` with copies of its masks, which are the first rows of a larger build."""
-    copies = []
-    for m in (model.front_masks, model.back_masks):
-        out = aligned_zeros(m.shape)
-        out[...] = np.asarray(m)
-        copies.append(jax.device_put(out))
-    return eqx.tree_at(lambda m: (m.front_masks, m.back_masks), model, tuple(copies))
 
 
 def _world_sweep(model: SoftModel, mb: MaskBuild, lo: int, hi: int) -> dict:

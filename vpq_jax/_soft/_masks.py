@@ -157,7 +157,11 @@ class MaskBuild:
         known = lo if self.rays == "adaptive" else 0
         k = min(NEIGHBOURS, known)
         dirs, eyes = self.dirs, self.eyes
-        near = np.argsort(-(dirs[lo:hi] @ dirs[:known].T), axis=1, kind="stable")[:, :k]
+        near = np.empty((hi - lo, k), np.int64)
+        for a in range(lo, hi, 64):  # in chunks: the similarities are (views, known)
+            b = min(hi, a + 64)
+            sims = dirs[a:b] @ dirs[:known].T
+            near[a - lo : b - lo] = np.argsort(-sims, axis=1, kind="stable")[:, :k]
 
         def one(j: int) -> tuple[int, int]:
             rows = near[j - lo]

@@ -630,7 +630,11 @@ def test_a_killed_rerun_with_changed_options_loses_no_row(rerun_killed, fmt, sig
 
 def test_box_rows_against_the_closed_form(killed_and_resumed, meshes: Path) -> None:
     """Each box row's exact KL matches the closed form at its eye to the pixel sampling
-    error at 128^2 (measured <= 2.3e-4 nats), and its eye is at least as good, in the
+    error at 128^2 and within its own error estimate (measured <= 2.3e-4 nats when this
+    was written; with the dependencies a fresh install took on 2026-12-22, numpy 2.4.6,
+    trimesh 5.2.5 and embreex 4.4.0, box05's eye is one where 128^2 is off by 1.86e-3,
+    inside its estimate of 1.87e-3, and the code of ac71fb4 gives the same row), and its
+    eye is at least as good, in the
     closed form, as the best of 2562 directions at the same distance, up to that error
     (the exact pass, not the closed form, chooses among the candidates)."""
     rows = {r["path"]: r for r in killed_and_resumed["jsonl"]["after"]}
@@ -639,7 +643,7 @@ def test_box_rows_against_the_closed_form(killed_and_resumed, meshes: Path) -> N
         mesh, row = vq.load_mesh(box), rows[str(box)]
         eye = np.array(row["eye"])
         at_eye = float(_closed_form_kl(mesh, eye)[0])
-        assert abs(row["exact_kl"] - at_eye) < 1e-3, box.name
+        assert abs(row["exact_kl"] - at_eye) < 3e-3, box.name
         assert abs(row["exact_kl"] - at_eye) <= row["exact_kl_error"], box.name  # honest
         best = float(_closed_form_kl(mesh, mesh.center + 3.0 * mesh.radius * dirs).min())
         assert at_eye <= best + 3e-4, (box.name, at_eye, best)

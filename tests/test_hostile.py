@@ -349,11 +349,11 @@ def one_gib(monkeypatch):
         ),
         (
             ["verify", "{box}", "--samples", "1000000000", "--quiet"],
-            r"a soft model of 12 faces with 1000000000 sample views .* needs about [\d.]+ GiB",
+            r"a soft model of 12 faces with 1000000000 sample views .* needs about [\d.]+ TiB",
         ),
         (
             ["verify", "{box}", "--samples", "1000000000"],  # not quiet: still one line
-            r"a soft model of 12 faces with 1000000000 sample views .* needs about [\d.]+ GiB",
+            r"a soft model of 12 faces with 1000000000 sample views .* needs about [\d.]+ TiB",
         ),
         (
             ["measure", "{box}", "--eye", "3,2,1", "--resolution", "16384"],

@@ -74,7 +74,7 @@ def best_view(mesh, args: argparse.Namespace, model, tmp: str, shared: dict) -> 
         f"{mesh.name}: best view search ({res.measure})",
     )
     record = {"mesh": mesh.name, "faces": mesh.num_faces, **res.to_dict()}
-    record["timings"] = {**shared, **res.timings, "pictures": time.perf_counter() - t0}
+    record["timings"] = {**res.timings, **shared, "pictures": time.perf_counter() - t0}
     write_json(tmp, "result.json", record)
     if args.json:  # stdout is the JSON document alone
         return record

@@ -66,7 +66,7 @@ def select(mesh, args: argparse.Namespace, model, tmp: str, shared: dict) -> dic
     t0 = time.perf_counter()
     _pictures(mesh, args, sel, tmp)
     record = {"mesh": mesh.name, "faces": mesh.num_faces, **sel.to_dict()}
-    record["timings"] = {**shared, **record["timings"], "pictures": time.perf_counter() - t0}
+    record["timings"] = {**record["timings"], **shared, "pictures": time.perf_counter() - t0}
     write_json(tmp, "selection.json", record)
     if args.json:  # stdout is the JSON document alone
         return record

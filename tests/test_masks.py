@@ -91,8 +91,8 @@ def test_coarse_to_fine_order_and_levels() -> None:
     dirs = sample_directions(500)
     seq = _masks.coarse_to_fine(dirs)
     assert sorted(seq.tolist()) == list(range(500))
-    assert _masks.levels(500) == [(0, 63), (63, 125), (125, 250), (250, 500)]
-    assert [hi for _, hi in _masks.levels(2562, 642)] == [41, 81, 161, 321, 642, 1284, 2562]
+    assert _masks.levels(500) == [(0, 125), (125, 250), (250, 500)]
+    assert [hi for _, hi in _masks.levels(2562, 642)] == [81, 161, 321, 642, 1284, 2562]
     # every prefix is spread: the largest gap of the first 63 directions is near the
     # spacing of 63 evenly spread ones (a random choice would leave holes twice as wide)
     first = dirs[seq[:63]]

@@ -2,8 +2,8 @@
 arrays.
 
 The sample views are ordered coarse to fine (greedy farthest-point order: every prefix is
-spread over the sphere) and processed in levels, prefixes doubling in size from a few
-dozen (`levels`). From the views of the first level every point casts its ray.
+spread over the sphere) and processed in levels, prefixes doubling in size from about a
+hundred (`levels`). From the views of the first level every point casts its ray.
 In a later level a point casts only where its neighbouring, already decided sample views
 disagree: if the `NEIGHBOURS` nearest of them all see the same side of its face as this
 view and agree on whether the point sees them, the point takes that answer without a
@@ -34,7 +34,10 @@ from . import _mask_kernels as kern
 from ._occlusion import LEVELS, OFFSET, sample_points
 
 NEIGHBOURS = 3  # decided sample views a point's answer is inferred from (at most 3)
-COARSE_MIN = 32  # the first level has at most twice as many sample views
+# The first level has at most twice as many sample views (`levels`). At 32 (a first
+# level of 41 views for a model of 642) the chair's KL regret was 2.33 % of range against
+# 0.14 % (2562 views) and 0.86 % (642) at 80, which costs lucy 4 % more rays.
+COARSE_MIN = 80
 RAYS = ("adaptive", "all")
 # eyes within GRAZING * reach of a face's silhouette always cast (see `plan_rays`)
 GRAZING = 1.0

@@ -16,7 +16,8 @@ Settings: the ``vpq batch`` defaults (kl, 16 starts, 642 coarse views, 512^2 exa
 no selection, no pictures. The ratio column is meshes/min against 1 worker cold, all
 measured in this run.
 
-Run: ``python bench/batch.py [--meshes DIR] [--limit N] [--quick]``.
+Run: ``python bench/batch.py [--meshes DIR] [--limit N] [--quick] [--workers 1 2]
+[--cold-only]``.
 """
 
 from __future__ import annotations
@@ -67,6 +68,8 @@ def main() -> None:
     ap.add_argument("--meshes", default=str(SHARED_MESHES), help="folder of meshes")
     ap.add_argument("--limit", type=int, default=None, help="the N smallest files only")
     ap.add_argument("--quick", action="store_true", help=f"the {QUICK} smallest files")
+    ap.add_argument("--workers", type=int, nargs="+", default=list(WORKERS))
+    ap.add_argument("--cold-only", action="store_true", help="no warm pass")
     a = ap.parse_args()
     folder = Path(a.meshes)
     if not folder.is_dir():
@@ -85,16 +88,16 @@ def main() -> None:
     work = Path(tempfile.mkdtemp(prefix="vpq-bench-batch-"))
     results: dict[tuple[int, str], dict] = {}
     try:
-        for w in WORKERS:
+        for w in a.workers:
             os.environ["VPQ_COMPILATION_CACHE"] = "1"
             os.environ["VPQ_CACHE_DIR"] = str(work / f"cache-{w}")  # new and empty
             with vq.LocalPool(w) as pool:
-                for name in ("cold", "warm"):
+                for name in ("cold",) if a.cold_only else ("cold", "warm"):
                     print(f"-- {w} worker(s), {name}", file=sys.stderr, flush=True)
                     results[w, name] = run_pass(vq, pool, paths, work / f"{w}-{name}.jsonl")
     finally:
         shutil.rmtree(work, ignore_errors=True)
-    base = results[WORKERS[0], "cold"]["rate"]
+    base = results[a.workers[0], "cold"]["rate"]
     rows = [
         [
             w,
@@ -118,10 +121,10 @@ def main() -> None:
         "seconds",
         "meshes/min",
         "median s/mesh",
-        "vs 1 worker cold",
+        f"vs {a.workers[0]} worker(s) cold",
     ]
     print(markdown_table(headers, rows))
-    for w in WORKERS:
+    for w in a.workers:
         print(f"{w} worker(s): {results[w, 'cold']['backend']}")
     errors = sorted({e for r in results.values() for e in r["errors"]})
     for mesh, error in errors:

@@ -93,6 +93,8 @@ def test_coarse_to_fine_order_and_levels() -> None:
     assert sorted(seq.tolist()) == list(range(500))
     assert _masks.levels(500) == [(0, 125), (125, 250), (250, 500)]
     assert [hi for _, hi in _masks.levels(2562, 642)] == [81, 161, 321, 642, 1284, 2562]
+    assert [_masks.coarse_min(p) for p in (8192, 10**5, 1310720, 10**8)] == [80, 80, 20, 20]
+    assert [hi for _, hi in _masks.levels(300, 300, 20)] == [38, 75, 150, 300]
     # every prefix is spread: the largest gap of the first 63 directions is near the
     # spacing of 63 evenly spread ones (a random choice would leave holes twice as wide)
     first = dirs[seq[:63]]

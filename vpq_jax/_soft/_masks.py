@@ -34,10 +34,22 @@ from . import _mask_kernels as kern
 from ._occlusion import LEVELS, OFFSET, sample_points
 
 NEIGHBOURS = 3  # decided sample views a point's answer is inferred from (at most 3)
-# The first level has at most twice as many sample views (`levels`). At 32 (a first
-# level of 41 views for a model of 642) the chair's KL regret was 2.33 % of range against
-# 0.14 % (2562 views) and 0.86 % (642) at 80, which costs lucy 4 % more rays.
+# The first level, cast in full, has at most 2 * COARSE_MIN sample views (`levels`). At 32
+# (a first level of 41 views for a model of 642) the chair's KL regret was 2.33 % of range
+# against 0.14 % (2562 views) and 0.86 % (642) at 80, which costs lucy 4 % more rays. Above
+# `COARSE_RAYS` / 80 points (the meshes of millions of faces, one point per face) it falls
+# to COARSE_RAYS / points, at least `COARSE_FLOOR`: 150 views of a 5.24 M-face
+# icosphere were 262 M rays, two thirds of its build's.
 COARSE_MIN = 80
+COARSE_RAYS = 8_000_000
+COARSE_FLOOR = 20
+
+
+def coarse_min(points: int) -> int:
+    """`COARSE_MIN` for a build of ``points`` surface points."""
+    return int(np.clip(COARSE_RAYS // max(int(points), 1), COARSE_FLOOR, COARSE_MIN))
+
+
 RAYS = ("adaptive", "all")
 # eyes within GRAZING * reach of a face's silhouette always cast (see `plan_rays`)
 GRAZING = 1.0
@@ -64,13 +76,13 @@ def coarse_to_fine(dirs: Float[np.ndarray, "m 3"]) -> Int[np.ndarray, " m"]:
     return order
 
 
-def levels(m: int, base: int | None = None) -> list[tuple[int, int]]:
+def levels(m: int, base: int | None = None, first: int = COARSE_MIN) -> list[tuple[int, int]]:
     """[lo, hi) ranges of the coarse-to-fine order processed together: prefixes that
-    double up to ``base`` (default ``m``) from at most 2 * `COARSE_MIN`, then on up to
+    double up to ``base`` (default ``m``) from at most 2 * ``first``, then on up to
     ``m``. A model can stop at any prefix (`SoftModel.build(min_samples=base)`)."""
     base = m if base is None else min(int(base), m)
     down = [base]
-    while down[-1] > 2 * COARSE_MIN:
+    while down[-1] > 2 * first:
         down.append(-(-down[-1] // 2))
     his = down[::-1]
     while his[-1] < m:

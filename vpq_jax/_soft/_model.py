@@ -43,7 +43,7 @@ from ._backend import _choose, _host, _jax
 from ._backend._choose import SWEEP_BACKENDS as SWEEP_BACKENDS
 from ._backend._layout import K
 from ._finish import faint_weight, pixel_scale, sums_to_measures
-from ._masks import RAYS, MaskBuild, levels
+from ._masks import RAYS, MaskBuild, coarse_min, levels
 from ._occlusion import LEVELS, MaskBuilder, is_closed, sample_points
 from ._solid_angle import FaceTable, facing_back, signed_solid_angles, smooth_abs, split_faces
 
@@ -457,7 +457,7 @@ def _refine(parts: dict, args: tuple, samples: int, min_samples, kappa, t0) -> S
     dirs = sample_directions(samples)
     with MaskBuild(mesh, distance * dirs, order, closed, count, seed, threads, rays) as mb:
         model, before = None, None
-        steps = levels(samples, min_samples)
+        steps = levels(samples, min_samples, coarse_min(count))
         for i, (lo, hi) in enumerate(steps):
             # the band of this level's model (a fixed band, the final model's, let coarse
             # levels infer more: 9 % fewer rays on lucy, but a 2.3 % regret on the chair)

@@ -44,7 +44,10 @@ def vpq(args: list[str], env: dict, src: Path | None = None) -> float:
     env = dict(env, PYTHONPATH=str(src)) if src else env
     code = "import sys; from vpq_jax._cli import main; sys.exit(main())"
     t0 = time.perf_counter()
-    res = subprocess.run([sys.executable, "-c", code, *args], env=env, capture_output=True)
+    # run outside any checkout: the current directory comes first on a ``-c`` path
+    res = subprocess.run(
+        [sys.executable, "-c", code, *args], env=env, capture_output=True, cwd=tempfile.gettempdir()
+    )
     seconds = time.perf_counter() - t0
     if res.returncode != 0:
         raise SystemExit(f"cold bench: vpq {' '.join(args)} failed:\n{res.stderr.decode()}")

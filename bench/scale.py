@@ -44,7 +44,10 @@ def run(mesh: Path, out: Path, src: Path | None) -> dict:
     code = "import sys; from vpq_jax._cli import main; sys.exit(main())"
     argv = [sys.executable, "-c", code, "best-view", str(mesh), "--quiet", "--out", str(out)]
     t0 = time.perf_counter()
-    proc = subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    # run outside any checkout: the current directory comes first on a ``-c`` path
+    proc = subprocess.Popen(
+        argv, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, cwd=tempfile.gettempdir()
+    )
     _, status, usage = os.wait4(proc.pid, 0)
     wall = time.perf_counter() - t0
     err = proc.stderr.read().decode()

@@ -31,40 +31,76 @@ import numpy as np
 from jaxtyping import Float, Int
 
 from .._occlusion import LEVELS
+from . import _cull
 from ._layout import D_EYE, D_WEIGHTS, GRAD_SIZE, SUMS, K, exact_rows, inv_width, point_rows
 
 
 def weights(
-    dirs: Float[np.ndarray, "samples 3"], kappa: float, eyes: Float[np.ndarray, "views 3"]
-) -> tuple[Int[np.ndarray, "views 6"], Float[np.ndarray, "views 6"], np.ndarray]:
-    """`SoftModel._weights` for many eyes, and d w / d e (views, 6, 3).
+    dirs: Float[np.ndarray, "samples 3"],
+    kappa: float,
+    eyes: Float[np.ndarray, "views 3"],
+    grad: bool = True,
+) -> tuple[Int[np.ndarray, "views 6"], Float[np.ndarray, "views 6"], np.ndarray | None]:
+    """`SoftModel._weights` for many eyes, and d w / d e (views, 6, 3) if ``grad``.
 
-    u = e / |e|, s_j = d_j . u over the k + 1 nearest sample directions, kern_j =
-    exp(kappa (s_j - 1)), r_j = kern_j - kern_(k+1), w_j = r_j / (LEVELS sum r). The
-    neighbour set is piecewise constant, so the derivative flows through the s_j only."""
+    u = e / |e|, s_j = d_j . u over the k + 1 nearest sample directions
+    (`_numba_shared.nearest`: computed per eye, so a batch worker on 1 CPU gets the
+    weights this process gets, tests/test_batch.py), kern_j = exp(kappa (s_j - 1)),
+    r_j = kern_j - kern_(k+1), w_j = r_j / (LEVELS sum r). The neighbour set is piecewise
+    constant, so the derivative flows through the s_j only."""
+    from ._numba_shared import nearest
+
     eyes = np.asarray(eyes, np.float64)
     norm = np.linalg.norm(eyes, axis=1, keepdims=True)
-    u = eyes / norm
-    # einsum, not matmul: BLAS may split the sums differently with the thread count, and
-    # a batch worker (1 CPU) must get the eyes this process gets (tests/test_batch.py)
-    sims = np.einsum("vi,mi->vm", u, dirs)
-    top = np.argpartition(-sims, K, axis=1)[:, : K + 1]
-    order = np.argsort(-np.take_along_axis(sims, top, axis=1), axis=1, kind="stable")
-    idx = np.take_along_axis(top, order, axis=1)
-    s = np.take_along_axis(sims, idx, axis=1)
+    u = np.ascontiguousarray(eyes / norm)
+    idx = np.empty((len(u), K + 1), np.int64)
+    s = np.empty((len(u), K + 1), np.float64)
+    nearest(u, np.ascontiguousarray(dirs, np.float64), idx, s)
     kern = np.exp(kappa * (s - 1.0))
     raw = kern[:, :K] - kern[:, K:]
     total = np.maximum(raw.sum(axis=1, keepdims=True), 1e-30)
     w = raw / (LEVELS * total)
-    d = dirs[idx]  # (views, k + 1, 3)
-    dkern = (kappa * kern)[..., None] * d  # d kern_j / d u
-    draw = dkern[:, :K] - dkern[:, K:]
-    dtotal = draw.sum(axis=1, keepdims=True)
-    dw_du = (draw * total[..., None] - raw[..., None] * dtotal) / (LEVELS * total[..., None] ** 2)
-    # d u / d e = (I - u u^T) / |e|
-    proj = (np.eye(3)[None] - u[:, :, None] * u[:, None, :]) / norm[..., None]
-    dw = np.einsum("vji,vik->vjk", dw_du, proj)
+    dw = None
+    if grad:
+        d = dirs[idx]  # (views, k + 1, 3)
+        dkern = (kappa * kern)[..., None] * d  # d kern_j / d u
+        draw = dkern[:, :K] - dkern[:, K:]
+        dtotal = draw.sum(axis=1, keepdims=True)
+        dw_du = (draw * total[..., None] - raw[..., None] * dtotal) / (
+            LEVELS * total[..., None] ** 2
+        )
+        # d u / d e = (I - u u^T) / |e|
+        proj = (np.eye(3)[None] - u[:, :, None] * u[:, None, :]) / norm[..., None]
+        dw = np.einsum("vji,vik->vjk", dw_du, proj)
     return np.ascontiguousarray(idx[:, :K]), w.astype(np.float32), dw
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class PointFaces:
+    """The point-form faces as the kernels read them: closed meshes in `_cull.face_order`
+    (rows, masks and valid flags copied in that order, chunk cones for the culling), open
+    meshes in the model's order (the model's masks from column ``col0``, no culling)."""
+
+    rows: tuple[np.ndarray, ...]  # 8 (faces,) rows, `_layout.point_rows`
+    masks: tuple[np.ndarray, np.ndarray, int]  # front, back, first column of these faces
+    valid: np.ndarray
+    cones: tuple[np.ndarray, ...]  # 9 (chunks,) rows, `_cull.cones`
+
+    @staticmethod
+    def of(model, front: np.ndarray, back: np.ndarray, closed: bool) -> PointFaces:
+        rows, ne = point_rows(model), int(model.n_exact)
+        valid = np.ascontiguousarray(np.asarray(model.valid)[ne:], np.float32)
+        n, c = np.stack(rows[0:3], axis=1), np.stack(rows[3:6], axis=1)
+        if not closed or not len(valid):
+            return PointFaces(rows, (front, back, ne), valid, _cull.never_cones(len(valid)))
+        order = _cull.face_order(n.astype(np.float64), c.astype(np.float64))
+        from ._numba_shared import take_columns
+
+        masks = np.empty((front.shape[0], len(order)), front.dtype)
+        take_columns(front, (order + ne).astype(np.int64), masks)
+        rows = tuple(np.ascontiguousarray(r[order]) for r in rows)
+        cones = _cull.cones(n[order].astype(np.float64), c[order].astype(np.float64))
+        return PointFaces(rows, (masks, masks, 0), np.ascontiguousarray(valid[order]), cones)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -73,7 +109,7 @@ class HostModel:
     kernels were compiled for."""
 
     exact_rows: tuple[np.ndarray, ...]  # 18 (exact faces,) rows, `_layout.exact_rows`
-    point_rows: tuple[np.ndarray, ...]  # 8 (point faces,) rows, `_layout.point_rows`
+    point: PointFaces
     front: np.ndarray
     back: np.ndarray  # the front masks again for a closed mesh (not read there)
     valid: np.ndarray
@@ -86,66 +122,71 @@ class HostModel:
     @staticmethod
     def of(model) -> HostModel:
         """The host views of ``model`` (a `SoftModel`; `np.asarray` of a CPU array is a
-        view, so only the float32 rows are copies)."""
+        view, so only the float32 rows are copies, and for a closed mesh the point-form
+        faces' masks in their culling order, `PointFaces`)."""
         front = np.ascontiguousarray(np.asarray(model.front_masks))
+        closed = bool(model.closed)
+        back = front if closed else np.ascontiguousarray(np.asarray(model.back_masks))
         return HostModel(
             exact_rows=exact_rows(model),
-            point_rows=point_rows(model),
+            point=PointFaces.of(model, front, back, closed),
             front=front,
-            back=front if model.closed else np.ascontiguousarray(np.asarray(model.back_masks)),
+            back=back,
             valid=np.ascontiguousarray(np.asarray(model.valid), np.float32),
             dirs=np.asarray(model.sample_dirs, np.float64),
             kappa=float(model.kappa),
-            closed=bool(model.closed),
+            closed=closed,
             inv_width=inv_width(model.width),
             n_exact=int(model.n_exact),
         )
 
     @property
     def n_point(self) -> int:
-        return int(self.point_rows[0].shape[0])
-
-    def _groups(self) -> tuple:
-        """(kernel module, its arguments after (eyes, idx, w), the faces' valid flags) of
-        the face groups that have faces: the exact form's, then the point form's."""
-        from . import _numba_exact, _numba_point
-
-        ne, masks = self.n_exact, (self.front, self.back)
-        out = []
-        if ne:
-            args = (self.exact_rows, *masks, self.closed, self.inv_width)
-            out.append((_numba_exact, args, self.valid[:ne]))
-        if self.n_point:
-            args = (self.point_rows, *masks, ne, self.closed, self.inv_width)
-            out.append((_numba_point, args, self.valid[ne:]))
-        return tuple(out)
+        return int(self.point.rows[0].shape[0])
 
     def sums(
         self, eyes: Float[np.ndarray, "views 3"], scales: Float[np.ndarray, " views"] | None = None
     ) -> Float[np.ndarray, "views 4"]:
         """(s0, s1, s2, s3) per eye (normalised frame); s3 only where ``scales`` (the
         heuristic's pixels per steradian) is given and positive, else 0."""
+        from . import _numba_exact, _numba_point
+
         eyes = np.array(eyes, np.float32)  # a writable copy: one numba signature
         n = len(eyes)
         scales = np.zeros(n, np.float32) if scales is None else scales
         scales = np.ascontiguousarray(scales, np.float32)
-        idx, w, _ = weights(self.dirs, self.kappa, eyes)
+        idx, w, _ = weights(self.dirs, self.kappa, eyes, grad=False)
         out = np.zeros((n, 4), np.float32)
-        for kernel, args, valid in self._groups():
-            part = np.zeros((n, 4), np.float32)
-            kernel.views(eyes, idx, w, *args, scales, valid, part, _threads())
-            out += part
+        if self.n_exact:
+            args = (self.exact_rows, self.front, self.back, self.closed, self.inv_width)
+            _numba_exact.views(eyes, idx, w, *args, scales, self.valid, out, _threads())
+        if self.n_point:
+            order, starts = _cull.view_blocks(eyes, _threads())
+            p = self.point
+            part = np.zeros((n, 4), np.float64)
+            args = (p.masks, p.rows, p.cones, self.closed, self.inv_width)
+            by = (eyes[order], idx[order], w[order])
+            _numba_point.views(*by, *args, scales[order], p.valid, starts, part)
+            out[order] += part.astype(np.float32)
         return out
 
     def sums_grad(self, eyes: Float[np.ndarray, "views 3"]) -> Float[np.ndarray, "views 12"]:
         """(s0, s1, s2) per eye and d s_k / d e (3 x 3, row-major): 12 values per eye."""
+        from . import _numba_exact, _numba_point
+
         eyes = np.array(eyes, np.float32)  # a writable copy: one numba signature
         n = len(eyes)
         idx, w, dw = weights(self.dirs, self.kappa, eyes)
         raw = np.zeros((n, GRAD_SIZE), np.float64)
-        for kernel, args, _ in self._groups():
+        groups = []
+        if self.n_exact:
+            groups.append((_numba_exact, (self.exact_rows, self.front, self.back)))
+        if self.n_point:
+            front, back, col0 = self.point.masks
+            groups.append((_numba_point, (self.point.rows, front, back, col0)))
+        for kernel, args in groups:
             part = np.zeros((n, GRAD_SIZE), np.float32)
-            kernel.views_grad(eyes, idx, w, *args, part, _threads())
+            kernel.views_grad(eyes, idx, w, *args, self.closed, self.inv_width, part, _threads())
             raw += part
         je = raw[:, D_EYE].reshape(n, SUMS, 3)
         jw = raw[:, D_WEIGHTS].reshape(n, SUMS, K)

@@ -181,7 +181,7 @@ def _view_grad(e, idx, w, rows, front, back, closed, inv_width, bufs, out):
     open_ = f32(0.0) if closed else f32(1.0)
     s0, s2 = _area_sums(e, ws, f, b, rows, open_, inv_width, bufs[0])
     s1 = sum_alog_grad(bufs, n)
-    dlog = bufs[2]
+    dlog = bufs[1]
     acc = ZERO_GRAD
     for i in range(n):
         num, mag, d0, d1, d2 = _exact_form_grad(e0, e1, e2, rows, inv_width, i)

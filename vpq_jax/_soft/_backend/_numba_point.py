@@ -9,9 +9,14 @@ a_i in one fused loop, but then writes it out and reduces each sum in its own sc
 windowed pass, so each extra sum costs about as much as a_i itself: H and KL took ~1.0 s
 for lucy at 2562 views, ~4 ns per face-view pair. This kernel evaluates the same formula as
 the JAX point form (`_solid_angle.signed_solid_angles(form="point")`, `smooth_abs` and
-`SoftModel._visibility_part`) in vectorised loops per view that accumulate the sums as they
-go, with log and exp computed from the float bits and a polynomial so that they vectorise
-too (`_numba_shared`). `views_grad` adds the sums' derivatives by the eye and by the
+`SoftModel._visibility_part`) in vectorised loops that accumulate the sums as they go, with
+log and exp computed from the float bits and a polynomial so that they vectorise too
+(`_numba_shared`).
+
+`views` takes the eyes in blocks of neighbours and the faces in tiles (`TILE`): each tile
+is summed for every eye of a block in turn while its rows are in cache, and on a closed
+mesh only over the chunks of `_layout.CHUNK` faces that the eye may see the front of
+(`_cull`; runs of such chunks, gaps of up to `GAP` chunks bridged). `views_grad` adds the sums' derivatives by the eye and by the
 interpolation weights (`_layout.GRAD_SIZE` values per view). Forward and derivatives on
 CPU in float32; other devices and float64 use the JAX functions, and the tests compare the
 two.
@@ -22,24 +27,25 @@ Module-level functions, so that numba caches the compiled code on disk (``cache=
 import numba as nb
 import numpy as np
 
+from ._layout import CHUNK
 from ._numba_shared import (
     JIT,
     TINY,
     ZERO_GRAD,
     add_grad,
     buffers,
+    chunk_flags,
+    log_f32,
     mix,
+    one_minus_exp,
     sample_rows,
     store_grad,
-    sum_alog,
     sum_alog_grad,
 )
 
 f32 = np.float32
-LOG2E = f32(1.0 / np.log(2.0))
-# (2^f - 1) / f on |f| <= 1/2: Taylor coefficients ln2^j / j!, j = 1..7 (truncation
-# < 1e-9 relative)
-Q2 = tuple(f32(np.log(2.0) ** j / np.prod(np.arange(1, j + 1))) for j in range(1, 8))
+GAP = 2
+TILE = 8192  # faces summed for every eye of a block in turn (a multiple of `CHUNK`)
 
 
 @nb.njit(**JIT, inline="always")
@@ -84,76 +90,108 @@ def _point_form_grad(e0, e1, e2, rows, inv_width, i):
     return num, om * fu, p * nx[i] + q * c0, p * ny[i] + q * c1, p * nz[i] + q * c2
 
 
-@nb.njit(**JIT)
-def _heuristic_sum(bufs, n, scale, valid):
-    """s3 = sum v_i (1 - exp(-a_i scale)) from the a row of ``bufs`` (which it overwrites).
+@nb.njit(**JIT, inline="always")
+def _run(e, ws, f, b, rows, closed, inv_width, lo, hi, a_f):
+    """(s0, s1, s2) over the faces lo..hi-1 at eye ``e``, and their a into ``a_f[:hi - lo]``
+    (unsigned indices: no negative-index wrap, which would stop the loops vectorising)."""
+    lq = rows[7]
+    e0, e1, e2 = e
+    base = np.uint64(lo)
+    s0, s1, s2 = f32(0.0), f32(0.0), f32(0.0)
+    if closed:  # back sides are hidden: their masks are not read
+        for k in range(hi - lo):
+            i = base + np.uint64(k)
+            num, mag = _point_form(e0, e1, e2, rows, inv_width, i)
+            a = mag * mix(ws, f, i) * f32(num >= 0)
+            a_f[k] = max(a, TINY)
+            s0 += a
+            s2 += a * lq[i]
+    else:
+        for k in range(hi - lo):
+            i = base + np.uint64(k)
+            num, mag = _point_form(e0, e1, e2, rows, inv_width, i)
+            vf, vb = mix(ws, f, i), mix(ws, b, i)
+            a = mag * (vb if num < 0 else vf)
+            a_f[k] = max(a, TINY)
+            s0 += a
+            s2 += a * lq[i]
+    for k in range(hi - lo):
+        s1 += a_f[k] * log_f32(a_f[k])
+    return s0, s1, s2
 
-    1 - exp(-a scale) = 1 - 2^y, y = -a scale log2(e) >= -126, y = k + f with k the
-    nearest integer (2^k from the exponent bits) and |f| <= 1/2:
-    1 - 2^y = (1 - 2^k) - 2^k f Q(f), Q(f) = (2^f - 1) / f by its Taylor series,
-    with no cancellation for small a (where 1 - exp(x) loses digits)."""
-    a_f, a_i, m_f, m_i, k_f, k_i = bufs
-    one, half = f32(1.0), f32(0.5)
-    for i in range(n):
-        y = max(-a_f[i] * scale * LOG2E, f32(-126.0))
-        k = np.floor(y + half)
-        m_i[i] = (np.int32(k) + 127) << 23
-        a_f[i] = y - k
+
+@nb.njit(**JIT)
+def _heuristic(a_f, n, scale, valid, lo):
+    """s3 = sum v_i (1 - exp(-a_i scale)) over the faces lo..lo+n-1 (their a in ``a_f``)."""
+    base = np.uint64(lo)
     s3 = f32(0.0)
-    for i in range(n):
-        f = a_f[i]
-        q = Q2[4] + f * (Q2[5] + f * Q2[6])
-        q = Q2[0] + f * (Q2[1] + f * (Q2[2] + f * (Q2[3] + f * q)))
-        p = m_f[i]
-        s3 += valid[i] * ((one - p) - p * f * q)
+    for k in range(n):
+        s3 += valid[base + np.uint64(k)] * one_minus_exp(a_f[k] * scale)
     return s3
 
 
 @nb.njit(**JIT)
-def _view(e, idx, w, rows, front, back, col0, closed, inv_width, scale, valid, bufs, out):
-    """The sums (s0, s1, s2, s3) of one eye ``e`` into ``out``; s3 only for ``scale`` > 0
-    (the heuristic's pixels per steradian), else 0."""
-    lq = rows[7]
-    a_f = bufs[0]
-    n = lq.shape[0]
-    e0, e1, e2 = e[0], e[1], e[2]
-    f = sample_rows(front, idx, col0)
+def _eye_tile(e, idx, w, masks, rows, closed, inv_width, t0, t1, seen, scale, valid, a_f, acc):
+    """Add the sums (s0, s1, s2, s3) of the faces t0..t1-1 at eye ``e`` to ``acc``, over the
+    runs of chunks ``seen`` (`_numba_shared.chunk_flags`) does not rule out; s3 only for
+    ``scale`` > 0 (the heuristic's pixels per steradian)."""
+    front, back, col0 = masks
+    f, b = sample_rows(front, idx, col0), sample_rows(back, idx, col0)
     ws = (w[0], w[1], w[2], w[3], w[4], w[5])
-    s0 = f32(0.0)
-    s2 = f32(0.0)
-    if closed:  # back sides are hidden: their masks are not read
-        for i in range(n):
-            num, mag = _point_form(e0, e1, e2, rows, inv_width, i)
-            a = mag * mix(ws, f, i) * f32(num >= 0)
-            a_f[i] = max(a, TINY)
-            s0 += a
-            s2 += a * lq[i]
-    else:
-        b = sample_rows(back, idx, col0)
-        for i in range(n):
-            num, mag = _point_form(e0, e1, e2, rows, inv_width, i)
-            vf, vb = mix(ws, f, i), mix(ws, b, i)
-            a = mag * (vb if num < 0 else vf)
-            a_f[i] = max(a, TINY)
-            s0 += a
-            s2 += a * lq[i]
-    out[0], out[1], out[2] = s0, sum_alog(bufs, n), s2
-    out[3] = _heuristic_sum(bufs, n, scale, valid) if scale > 0 else f32(0.0)
+    c, stop = t0 // CHUNK, -(-t1 // CHUNK)
+    while c < stop:
+        if seen[c] == 0:
+            c += 1
+            continue
+        first = last = c
+        while c + 1 < stop and c - last <= GAP:  # bridge gaps of up to GAP chunks
+            c += 1
+            if seen[c] != 0:
+                last = c
+        c = last + 1
+        lo, hi = first * CHUNK, min(c * CHUNK, t1)
+        s0, s1, s2 = _run((e[0], e[1], e[2]), ws, f, b, rows, closed, inv_width, lo, hi, a_f)
+        acc[0] += s0
+        acc[1] += s1
+        acc[2] += s2
+        if scale > 0:
+            acc[3] += _heuristic(a_f, hi - lo, scale, valid, lo)
+
+
+@nb.njit(**JIT)
+def _block(eyes, idx, w, masks, rows, cones, closed, inv_width, scales, valid, v0, v1, out):
+    """The sums of the eyes v0..v1-1 into ``out``: their chunk flags, then the faces tile
+    by tile (`TILE`), each tile for every eye of the block while its rows are in cache."""
+    n = rows[0].shape[0]
+    chunks = -(-n // CHUNK)
+    seen = np.empty((v1 - v0, chunks), np.uint8)
+    for j in range(v1 - v0):
+        chunk_flags(eyes[v0 + j], cones, seen[j])
+    acc = np.zeros((v1 - v0, 4), np.float64)
+    a_f = np.empty(TILE, np.float32)
+    for t0 in range(0, n, TILE):
+        t1 = min(t0 + TILE, n)
+        for j in range(v1 - v0):
+            v = v0 + j
+            _eye_tile(
+                eyes[v], idx[v], w[v], masks, rows, closed, inv_width, t0, t1, seen[j],
+                scales[v], valid, a_f, acc[j],
+            )  # fmt: skip
+    for j in range(v1 - v0):
+        for k in range(4):
+            out[v0 + j, k] = acc[j, k]
 
 
 @nb.njit(parallel=True, **JIT)
-def views(eyes, idx, w, rows, front, back, col0, closed, inv_width, scales, valid, out, threads):
-    """`_view` for every eye into ``out[v]``, the views interleaved over numba's threads
-    (each with its own scratch rows). ``threads`` is passed in: `numba.get_num_threads`
-    inside would stop numba caching the compiled code."""
-    n = rows[0].shape[0]
-    for t in nb.prange(threads):
-        bufs = buffers(n)
-        for v in range(t, eyes.shape[0], threads):
-            _view(
-                eyes[v], idx[v], w[v], rows, front, back, col0, closed, inv_width,
-                scales[v], valid, bufs, out[v],
-            )  # fmt: skip
+def views(eyes, idx, w, masks, rows, cones, closed, inv_width, scales, valid, starts, out):
+    """The sums (s0, s1, s2, s3) of every eye into ``out[v]``, by blocks of eyes
+    ``starts[b]:starts[b + 1]`` (`_cull.view_blocks`) over numba's threads; s3 only where
+    ``scales[v]`` > 0. ``masks`` is (front, back, first column of these faces)."""
+    for blk in nb.prange(starts.shape[0] - 1):
+        _block(
+            eyes, idx, w, masks, rows, cones, closed, inv_width, scales, valid, starts[blk],
+            starts[blk + 1], out,
+        )  # fmt: skip
 
 
 @nb.njit(**JIT)
@@ -177,7 +215,7 @@ def _view_grad(e, idx, w, rows, front, back, col0, closed, inv_width, bufs, out)
         s0 += a
         s2 += a * lq[i]
     s1 = sum_alog_grad(bufs, n)
-    dlog = bufs[2]
+    dlog = bufs[1]
     acc = ZERO_GRAD
     for i in range(n):
         num, mag, d0, d1, d2 = _point_form_grad(e0, e1, e2, rows, inv_width, i)

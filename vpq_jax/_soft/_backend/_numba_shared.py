@@ -14,6 +14,8 @@ shared 2-core machine): `SoftModel.sweep` of 2562 views (four measures) 0.651 ag
 
 import numba as nb
 import numpy as np
+from numba import types
+from numba.extending import intrinsic
 
 from ._layout import K
 
@@ -21,29 +23,45 @@ if K != 6:  # the kernels unroll the sample views: w0..w5 below
     raise ImportError(f"the numba kernels interpolate 6 sample views, the layout says {K}")
 
 f32 = np.float32
-LN2, SQRT2 = f32(np.log(2.0)), f32(np.sqrt(2.0))
+LN2, SQRT2, LOG2E = f32(np.log(2.0)), f32(np.sqrt(2.0)), f32(1.0 / np.log(2.0))
 # log m = 2 atanh(s) = 2 s (1 + s^2 / 3 + s^4 / 5 + ...)
 C3, C5, C7, C9 = f32(1 / 3), f32(1 / 5), f32(1 / 7), f32(1 / 9)
+# (2^f - 1) / f on |f| <= 1/2 (`one_minus_exp`): Taylor coefficients ln2^j / j!, j = 1..7
+# (truncation < 1e-9 relative)
+Q2 = tuple(f32(np.log(2.0) ** j / np.prod(np.arange(1, j + 1))) for j in range(1, 8))
 TINY = f32(1e-30)  # floor of a before its log (the log of 0 would be -inf)
 # error_model="numpy": no zero-division checks (they stop the loops vectorising)
 JIT = dict(fastmath=True, error_model="numpy", cache=True, nogil=True)
 
 
-@nb.njit(**JIT, inline="always")
-def split_bits(a_i, m_i, k_i, n):
-    """Write each a's mantissa as the float m in [1, 2) into ``m_i`` and its biased exponent
-    E as the float 2^23 + E into ``k_i`` (int32 views of float32 buffers): the bits of
-    2^23 + E are E | 0x4B000000, since integer-to-float conversions would not vectorise."""
-    for i in range(n):
-        m_i[i] = (a_i[i] & 0x7FFFFF) | 0x3F800000
-        k_i[i] = (a_i[i] >> 23) | 0x4B000000
+@intrinsic
+def float_bits(typingctx, x):
+    """The bits of float32 ``x`` as an int32 (a bitcast: vectorises inside loops)."""
+    sig = types.int32(types.float32)
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], context.get_value_type(types.int32))
+
+    return sig, codegen
+
+
+@intrinsic
+def bits_float(typingctx, b):
+    """The float32 whose bits are int32 ``b`` (the inverse of `float_bits`)."""
+    sig = types.float32(types.int32)
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], context.get_value_type(types.float32))
+
+    return sig, codegen
 
 
 @nb.njit(**JIT, inline="always")
 def log_bits(k_bits, m):
-    """log a from `split_bits`'s floats: log a = k ln 2 + log m, a = 2^k m, m moved into
-    [sqrt(1/2), sqrt(2)); log m = 2 atanh(s), s = (m - 1) / (m + 1), |s| < 0.172, odd
-    series to s^9 (truncation < 2e-9). Branch-free, so that loops calling it vectorise."""
+    """log a from its exponent and mantissa as floats (`log_f32`): log a = k ln 2 + log m,
+    a = 2^k m, m moved into [sqrt(1/2), sqrt(2)); log m = 2 atanh(s), s = (m - 1) / (m + 1),
+    |s| < 0.172, odd series to s^9 (truncation < 2e-9). Branch-free, so that loops calling
+    it vectorise."""
     one, half = f32(1.0), f32(0.5)
     k = k_bits - f32(8388608.0 + 127.0)
     big = f32(m > SQRT2)
@@ -54,13 +72,35 @@ def log_bits(k_bits, m):
     return k * LN2 + f32(2.0) * s * (one + z * (C3 + z * (C5 + z * (C7 + z * C9))))
 
 
+@nb.njit(**JIT, inline="always")
+def log_f32(a):
+    """log a for a normal float32 a > 0, from its bits: the mantissa as the float m in
+    [1, 2) and the biased exponent E as the float 2^23 + E (the bits of 2^23 + E are
+    E | 0x4B000000: no integer-to-float conversion), then `log_bits`."""
+    b = float_bits(a)
+    return log_bits(bits_float((b >> 23) | 0x4B000000), bits_float((b & 0x7FFFFF) | 0x3F800000))
+
+
+@nb.njit(**JIT, inline="always")
+def one_minus_exp(x):
+    """1 - exp(-x) for x >= 0, branch-free and without cancellation for small x:
+    y = -x log2(e) >= -126, y = k + f with k the nearest integer (2^k from the exponent
+    bits) and |f| <= 1/2: 1 - 2^y = (1 - 2^k) - 2^k f Q(f), Q(f) = (2^f - 1) / f by its
+    Taylor series (`Q2`)."""
+    one, half = f32(1.0), f32(0.5)
+    y = max(-x * LOG2E, f32(-126.0))
+    k = np.floor(y + half)
+    p = bits_float((np.int32(k) + 127) << 23)
+    f = y - k
+    q = Q2[4] + f * (Q2[5] + f * Q2[6])
+    q = Q2[0] + f * (Q2[1] + f * (Q2[2] + f * (Q2[3] + f * q)))
+    return (one - p) - p * f * q
+
+
 @nb.njit(cache=True, nogil=True)
 def buffers(n):
-    """Scratch rows of one thread: a, mantissas and exponents as float32 with int32 views."""
-    a_f = np.empty(n, np.float32)
-    m_f = np.empty(n, np.float32)
-    k_f = np.empty(n, np.float32)
-    return a_f, a_f.view(np.int32), m_f, m_f.view(np.int32), k_f, k_f.view(np.int32)
+    """Scratch rows of one thread: the faces' a, and d(a log a)/da (`sum_alog_grad`)."""
+    return np.empty(n, np.float32), np.empty(n, np.float32)
 
 
 @nb.njit(**JIT, inline="always")
@@ -90,27 +130,25 @@ def seen(mag, num, w, front, back, i, open_):
 @nb.njit(**JIT)
 def sum_alog(bufs, n):
     """s1 = sum a log a over the ``n`` values a (floored at `TINY`) in ``bufs``' a row."""
-    a_f, a_i, m_f, m_i, k_f, k_i = bufs
-    split_bits(a_i, m_i, k_i, n)
+    a_f = bufs[0]
     s1 = f32(0.0)
     for i in range(n):
-        s1 += a_f[i] * log_bits(k_f[i], m_f[i])
+        s1 += a_f[i] * log_f32(a_f[i])
     return s1
 
 
 @nb.njit(**JIT)
 def sum_alog_grad(bufs, n):
-    """`sum_alog`, and d(a log a)/da = log a + 1 into ``bufs``' mantissa row (0 where a = 0,
+    """`sum_alog`, and d(a log a)/da = log a + 1 into ``bufs``' second row (0 where a = 0,
     as the JAX `plogq`)."""
-    a_f, a_i, m_f, m_i, k_f, k_i = bufs
-    split_bits(a_i, m_i, k_i, n)
+    a_f, d_f = bufs
     one = f32(1.0)
     s1 = f32(0.0)
     for i in range(n):
         a = a_f[i]
-        la = log_bits(k_f[i], m_f[i])
+        la = log_f32(a)
         s1 += a * la
-        m_f[i] = (la + one) * f32(a > f32(2e-30))
+        d_f[i] = (la + one) * f32(a > f32(2e-30))
     return s1
 
 
@@ -154,3 +192,52 @@ def store_grad(out, s0, s1, s2, acc):
     out[0], out[1], out[2] = s0, s1, s2
     for j in range(27):
         out[3 + j] = acc[j]
+
+
+@nb.njit(parallel=True, cache=True, nogil=True)
+def take_columns(masks, cols, out):
+    """out[j, i] = masks[j, cols[i]]: the mask rows in another face order (`_cull`)."""
+    for j in nb.prange(masks.shape[0]):
+        row, dst = masks[j], out[j]
+        for i in range(cols.shape[0]):
+            dst[i] = row[cols[i]]
+
+
+@nb.njit(**JIT)
+def chunk_flags(e, cones, flags):
+    """flags[c] = 0 where every face of chunk ``c`` turns its back to the eye ``e`` (so has
+    a = 0 on a closed mesh), else 1, from the chunk's cone (`_cull.cones`: unit axis, cos
+    and sin of the half-angle, centre and radius of the centroids' ball). With v = e - p
+    at angle beta to the axis, N.(e - c) <= |v| cos(max(beta - alpha, 0)) + rho for every
+    face (unit normal N within the cone, centroid c within the ball), and that is < 0 iff
+    beta > alpha and v.axis cos(alpha) + |v x axis| sin(alpha) + rho < 0."""
+    ax, ay, az, px, py, pz, ca, sa, rho = cones
+    e0, e1, e2 = e[0], e[1], e[2]
+    for c in range(flags.shape[0]):
+        v0, v1, v2 = e0 - px[c], e1 - py[c], e2 - pz[c]
+        vv = v0 * v0 + v1 * v1 + v2 * v2
+        dot = ax[c] * v0 + ay[c] * v1 + az[c] * v2  # |v| cos(beta)
+        perp = np.sqrt(max(vv - dot * dot, f32(0.0)))  # |v| sin(beta)
+        behind = (dot < np.sqrt(vv) * ca[c]) & (dot * ca[c] + perp * sa[c] + rho[c] < 0)
+        flags[c] = np.uint8(1) - np.uint8(behind)
+
+
+@nb.njit(parallel=True, cache=True, nogil=True)
+def nearest(u, dirs, idx, sims):
+    """The ``idx.shape[1]`` sample directions ``dirs`` nearest each unit direction ``u[v]``
+    into ``idx[v]``, largest d . u first (ties to the lower index), and their d . u into
+    ``sims[v]``; float64, products summed in the order x, y, z (as numpy's einsum)."""
+    top = idx.shape[1]
+    for v in nb.prange(u.shape[0]):
+        u0, u1, u2 = u[v, 0], u[v, 1], u[v, 2]
+        best, at = sims[v], idx[v]
+        best[:] = -np.inf
+        at[:] = -1
+        for m in range(dirs.shape[0]):
+            s = dirs[m, 0] * u0 + dirs[m, 1] * u1 + dirs[m, 2] * u2
+            if s > best[top - 1]:
+                j = top - 1
+                while j > 0 and best[j - 1] < s:
+                    best[j], at[j] = best[j - 1], at[j - 1]
+                    j -= 1
+                best[j], at[j] = s, m

@@ -1,6 +1,6 @@
 """Benchmark of the soft model: `SoftModel.build` and `SoftModel.sweep` on CPU.
 
-Three markdown tables (medians of ``--repeats`` timed calls; ratios are measured in the same
+Four markdown tables (medians of ``--repeats`` timed calls; ratios are measured in the same
 process, so that a busy machine slows both sides of a ratio alike):
 
 1. **lucy** (100k faces; or the generated stand-in closest to 100k faces when the meshes
@@ -21,13 +21,19 @@ process, so that a busy machine slows both sides of a ratio alike):
    the sweep's logical bytes read and its estimated FLOP rate (hand count and XLA's
    cost_analysis; estimates explained in the printed notes).
 
+4. **Host sweep against the per-view kernel**: the host sweep of this checkout and of an
+   earlier commit (``--baseline``, default `BASELINE`, the last per-view kernel; loaded by
+   ``bench/_baseline.py``) timed alternately in this process over the lucy eyes, H and KL
+   and all four measures, their ratio, and the largest relative difference of the
+   measures.
+
 "cores" columns are process CPU seconds per wall second: on this 2-core VM, ~1.0 while
 another job holds the other core, ~1.9 when the machine is free.
 
 Run: ``python bench/soft.py [--quick] [--views 2562] [--repeats 3] [--form auto|exact|point]
-[--meshes DIR] [--batch-size N] [--no-subprocess]``. ``--quick`` skips armadillo and igea
-(and, for generated meshes, those above 50k faces other than the lucy stand-in) and uses
-642 views for lucy.
+[--meshes DIR] [--batch-size N] [--no-subprocess] [--baseline REF|none]``. ``--quick`` skips
+armadillo and igea (and, for generated meshes, those above 50k faces other than the lucy
+stand-in) and uses 642 views for lucy.
 """
 
 from __future__ import annotations
@@ -410,6 +416,101 @@ def fresh_process_sweep(model: Any, eyes: np.ndarray, repeats: int, batch_size: 
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
+# --- the host sweep against an earlier commit's ---------------------------------------------
+
+# The last commit whose host sweep summed every face for one eye after the other (per-view
+# kernel, numpy weights); `--baseline` names another
+BASELINE = "ac71fb4"
+
+
+def host_against_baseline(model: Any, eyes: Any, ref: str, repeats: int) -> dict[str, Any]:
+    """The host sweep of this checkout (`model.sweep`, backend "kernel") and of commit
+    ``ref`` (its `_soft._backend._host.sweep`, loaded by `_baseline`) on the same model
+    and eyes, timed alternately in this process (``repeats`` >= 5 calls each, after a
+    first call), for H and KL and for all four measures; and the largest relative
+    difference of each measure between the two."""
+    import jax
+    from _baseline import baseline_package
+
+    from vpq_jax._soft._model import SOFT_MEASURES
+
+    pkg = baseline_package(ref)
+    old_sweep = __import__(f"{pkg}._soft._backend._host", fromlist=["sweep"]).sweep
+    out: dict[str, Any] = {"ref": ref, "repeats": max(repeats, 5)}
+    for label, names in (("H and KL", ("entropy", "kl")), ("all four", tuple(SOFT_MEASURES))):
+        calls = {
+            "old": lambda names=names: old_sweep(model, eyes, names),
+            "new": lambda names=names: model.sweep(eyes, names=names, backend="kernel"),
+        }
+        got = {k: jax.block_until_ready(f()) for k, f in calls.items()}  # first calls
+        times: dict[str, list[float]] = {"old": [], "new": []}
+        for _ in range(out["repeats"]):
+            for k, f in calls.items():
+                times[k].append(timed(lambda f=f: jax.block_until_ready(f()))[1])
+        diff = {}
+        for name in names:
+            a, b = (np.asarray(got[k][name], np.float64) for k in ("old", "new"))
+            fin = np.isfinite(a) & np.isfinite(b)
+            diff[name] = float(np.max(np.abs(b[fin] - a[fin]) / np.maximum(np.abs(a[fin]), 1e-30)))
+            diff[name + " same non-finite"] = bool(np.array_equal(np.isfinite(a), np.isfinite(b)))
+        out[label] = {"old": median(times["old"]), "new": median(times["new"]), "diff": diff}
+        out[label]["ratio"] = out[label]["old"] / out[label]["new"]
+        if label == "all four":
+            out["float64"] = float64_errors(model, eyes, got, 64)
+    return out
+
+
+def float64_errors(model: Any, eyes: Any, got: dict[str, dict], count: int) -> dict[str, dict]:
+    """Per sweep of ``got`` (label -> measures over ``eyes``), the largest relative error of
+    each measure against the JAX backend in float64 on the same model (its arrays cast to
+    float64: the reference for the float32 inputs both host sweeps read) at ``count`` of
+    the eyes, spread over them."""
+    import equinox as eqx
+    import jax
+    import jax.numpy as jnp
+
+    pick = np.unique(np.linspace(0, len(eyes) - 1, count).round().astype(int))
+    names = tuple(next(iter(got.values())))
+    with jax.enable_x64(True):
+        floating = lambda x: eqx.is_array(x) and jnp.issubdtype(x.dtype, jnp.floating)  # noqa: E731
+        m64 = jax.tree.map(lambda x: x.astype(jnp.float64) if floating(x) else x, model)
+        e64 = jnp.asarray(np.asarray(eyes, np.float64)[pick])
+        ref = {k: np.asarray(v) for k, v in m64.sweep(e64, names=names, backend="jax").items()}
+    out = {}
+    for label, measures in got.items():
+        out[label] = {}
+        for name in names:
+            a, r = np.asarray(measures[name], np.float64)[pick], ref[name]
+            fin = np.isfinite(r)
+            out[label][name] = float(np.max(np.abs(a[fin] - r[fin]) / np.abs(r[fin])))
+    return out
+
+
+def baseline_rows(r: dict[str, Any], f: int, views: int) -> list[list[str]]:
+    """Rows of section 4 from `host_against_baseline`."""
+    rows = []
+    for label in ("H and KL", "all four"):
+        x = r[label]
+        rows += [
+            [f"host sweep s, {label}, this checkout", fmt_s(x["new"]), "<= 0.3"],
+            ["  ns per face-view pair", f"{x['new'] / (f * views) * 1e9:.2f}", ""],
+            [f"host sweep s, {label}, per-view kernel of {r['ref']}", fmt_s(x["old"]), ""],
+            ["  ratio per-view / this checkout (same process)", f"{x['ratio']:.2f}x", ""],
+        ]
+        worst = max((v for k, v in x["diff"].items() if not k.endswith("non-finite")))
+        same = all(v for k, v in x["diff"].items() if k.endswith("non-finite"))
+        detail = ", ".join(
+            f"{k} {v:.1e}" for k, v in x["diff"].items() if not k.endswith("non-finite")
+        )
+        rows.append(["  max relative difference of the measures", f"{worst:.1e}", ""])
+        rows.append([f"    by measure (non-finite alike: {same})", detail, ""])
+    for who, label in (("new", "this checkout"), ("old", r["ref"])):
+        err = r["float64"][who]
+        detail = ", ".join(f"{k} {v:.1e}" for k, v in err.items())
+        rows.append([f"max relative error against float64 (64 eyes), {label}", detail, ""])
+    return rows
+
+
 # --- main ------------------------------------------------------------------------------------
 
 
@@ -436,6 +537,11 @@ def main(argv: list[str] | None = None) -> int:
         "--batch-size", type=int, default=None, help="model.sweep batch_size (library default)"
     )
     ap.add_argument("--no-subprocess", action="store_true", help="skip the fresh-process sweep")
+    ap.add_argument(
+        "--baseline",
+        default=BASELINE,
+        help=f"commit whose host sweep section 4 compares against ({BASELINE}; 'none': skip)",
+    )
     ap.add_argument("--_child", default=None, help=argparse.SUPPRESS)
     ap.add_argument("-q", "--silent", action="store_true", help="no progress on stderr")
     args = ap.parse_args(argv)
@@ -741,10 +847,11 @@ def main(argv: list[str] | None = None) -> int:
         f"plus k = {model.k} of the {int(model.sample_dirs.shape[0])} uint8 mask rows (one "
         f"gather per sample used); not read, not counted: {', '.join(bpv['unused']) or '-'}. "
         f"This is logical traffic: the per-face rows ({rows_mb:.1f} MB here) are re-read for "
-        f"every view (sweep backend: {backend}; the numba kernel makes one pass over them per "
-        "view, then passes over per-thread scratch rows (3 float32 per face) for log and exp; "
-        "the JAX path one pass per batch of views) and may partly come from the CPU caches, "
-        "so DRAM traffic can be lower. Peaks are measured at the start and at the end of the "
+        f"every view (sweep backend: {backend}; the numba kernel reads them once per block of "
+        "up to 8 neighbouring eyes and tile of 8192 faces, and on a closed mesh skips the "
+        "chunks of faces that turn their backs to an eye (section 4); the JAX path one pass "
+        "per batch of views) and may partly come from the CPU caches, so DRAM traffic can be "
+        "lower. Peaks are measured at the start and at the end of the "
         f"run and the best of each is used; the sweep time is the fastest {main_spec.name} median "
         "at this view count (sections 1 and 2), since other jobs on the machine only slow things "
         "down. Copy bandwidth = the better of the two copy measurements (bytes read + "
@@ -759,6 +866,25 @@ def main(argv: list[str] | None = None) -> int:
         "peak; this kernel is elementwise and select-heavy, so only a fraction of it is "
         "reachable."
     )
+    if args.baseline != "none" and backend == "kernel":
+        log(f"{main_spec.name}: host sweep against {args.baseline}")
+        base = host_against_baseline(model, eyes, args.baseline, args.repeats)
+        print(f"\n## 4. Host sweep against the per-view kernel ({main_spec.name}, {views} views)\n")
+        print(markdown_table(["quantity", "value", "target"], baseline_rows(base, f, views)))
+        print(
+            f"\nMedians of {base['repeats']} calls each, the two alternating in this process "
+            f"after one first call each: `model.sweep(eyes, names=..., backend='kernel')` of "
+            f"this checkout, and the host sweep (`_soft._backend._host.sweep`) of commit "
+            f"{base['ref']} loaded beside it (bench/_baseline.py: `git archive` of its "
+            "vpq_jax/ imported as a package of its own), on the same model and eyes. That "
+            "commit's kernel summed every face for one eye after the other; this one takes "
+            "blocks of neighbouring eyes over tiles of faces and skips, on closed meshes, the "
+            "chunks of 32 faces whose normal cone faces away from the eye (_soft/_backend/"
+            "_cull.py), and finds the sample views' nearest directions in numba instead of "
+            "numpy's argpartition. Relative differences are |new - old| / |old| over the "
+            "views; the float64 reference is the JAX backend on the model's arrays cast to "
+            "float64, at 64 of the eyes."
+        )
     print(
         f"\nTotal {time.perf_counter() - t_start:.0f} s; process ru_maxrss at the end "
         f"{maxrss_mb():.0f} MB; load average at the end: {load_average()} "

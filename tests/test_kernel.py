@@ -194,3 +194,75 @@ def test_models_sharing_arrays_get_their_own_host_model():
     s2 = _host.host_model(other).sums(e)[0]
     np.testing.assert_allclose(s2[:2], s1[:2], rtol=1e-6)  # same solid angles
     np.testing.assert_allclose(s2[2], 0.5 * s1[2], rtol=1e-5)  # sum a log q, q -> q^0.5
+
+
+def _closed_mixed():
+    # the box and ball of `_mixed` without the degenerate faces: closed, both forms under
+    # "auto", and more point-form faces than one tile of the forward kernel
+    box = trimesh.creation.box((1.0, 1.0, 1.0))
+    ball = trimesh.creation.icosphere(5, radius=0.4)
+    ball.apply_translation([0.0, 0.0, 0.9])
+    return trimesh.util.concatenate([box, ball])
+
+
+def _eyes_around(mesh, n, seed):
+    rng = np.random.default_rng(seed)
+    dirs = rng.normal(size=(n, 3))
+    dist = (1.3 + 3.0 * rng.random((n, 1))) * mesh.radius
+    return mesh.center + dist * dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
+
+
+@pytest.mark.parametrize("make", [_closed_mixed, _open_sphere], ids=["closed", "open"])
+def test_block_sweep_equals_per_eye_sweep(make):
+    """The host sweep sums the faces for blocks of neighbouring eyes at a time, tile by
+    tile, and on closed meshes skips the chunks of faces whose backs the eye sees
+    (`_backend._cull`). The same eyes swept together (blocks of 8, in another order), one
+    at a time (blocks of 1) and in reverse give the same measures, and those of the JAX
+    backend in float64 (an independent computation) to float32 rounding."""
+    from vpq_jax._soft._backend import _numba_point
+
+    mesh = vq.load_mesh(make())
+    model = SoftModel.build(mesh, samples=162, points=8000)
+    ref_model = SoftModel.build(mesh, samples=162, points=8000, dtype=jnp.float64)
+    point_faces = model.num_faces - model.n_exact
+    if model.closed:
+        assert point_faces > _numba_point.TILE and model.n_exact > 0
+    eyes = jnp.asarray(_eyes_around(mesh, 37, 3), jnp.float32)
+    together = model.sweep(eyes, backend="kernel")
+    backwards = model.sweep(eyes[::-1], backend="kernel")
+    alone = [model.sweep(eyes[i : i + 1], backend="kernel") for i in range(len(eyes))]
+    ref = ref_model.sweep(jnp.asarray(eyes, jnp.float64), backend="jax")
+    for name in SOFT_MEASURES:
+        g = np.asarray(together[name], np.float64)
+        one = np.concatenate([np.asarray(a[name], np.float64) for a in alone])
+        np.testing.assert_allclose(one, g, rtol=2e-6, err_msg=name)
+        np.testing.assert_allclose(np.asarray(backwards[name])[::-1], g, rtol=2e-6, err_msg=name)
+        r = np.asarray(ref[name])
+        np.testing.assert_allclose(g, r, rtol=2e-5, atol=2e-5 * np.abs(r).max(), err_msg=name)
+
+
+def test_chunk_culling_skips_only_faces_turned_away():
+    """A chunk `_numba_shared.chunk_flags` rules out for an eye holds only faces whose
+    backs that eye sees (N.(e - c) < 0 in float64, so a = 0 on a closed mesh), from eyes
+    near the surface to far ones; and the test does rule chunks out."""
+    from vpq_jax._soft._backend import _host
+    from vpq_jax._soft._backend._layout import CHUNK
+    from vpq_jax._soft._backend._numba_shared import chunk_flags
+
+    mesh = vq.load_mesh(_torus())
+    model = SoftModel.build(mesh, samples=162, points=4000, form="point")
+    point = _host.host_model(model).point
+    n = np.stack(point.rows[0:3], axis=1).astype(np.float64)
+    c = np.stack(point.rows[3:6], axis=1).astype(np.float64)
+    c0, r = np.asarray(model.center, np.float64), float(model.radius)
+    eyes = (_eyes_around(mesh, 200, 11) - c0) / r
+    eyes[:50] *= 0.45  # a few inside the ball of the torus, near its surface
+    flags = np.empty(len(point.cones[0]), np.uint8)
+    culled = 0
+    for e in eyes.astype(np.float32):
+        chunk_flags(e, point.cones, flags)
+        off = np.repeat(flags == 0, CHUNK)[: len(n)]
+        culled += off.sum()
+        facing = np.einsum("fi,fi->f", n[off], e.astype(np.float64) - c[off])
+        assert np.all(facing < 0)
+    assert culled > 0.2 * len(eyes) * len(n)

@@ -30,6 +30,7 @@ import dataclasses
 import numpy as np
 from jaxtyping import Float, Int
 
+from ..._state import Tokens
 from .._occlusion import LEVELS
 from . import _cull
 from ._layout import D_EYE, D_WEIGHTS, GRAD_SIZE, SUMS, K, exact_rows, inv_width, point_rows
@@ -75,6 +76,26 @@ def weights(
     return np.ascontiguousarray(idx[:, :K]), w.astype(np.float32), dw
 
 
+# Closed models' point-form faces in their culling order: (order, masks in that order,
+# cones), shared by models with the same masks and faces (VMI's search model is the base
+# model with another log q), keyed by those arrays as `_host` keys its registry
+_CULLING: Tokens[tuple] = Tokens(8)
+
+
+def _culling(model, front: np.ndarray, rows: tuple[np.ndarray, ...]) -> tuple:
+    def build() -> tuple:
+        from ._numba_shared import take_columns
+
+        n, c = (np.stack(r, axis=1).astype(np.float64) for r in (rows[0:3], rows[3:6]))
+        order = _cull.face_order(n, c)
+        masks = np.empty((front.shape[0], len(order)), front.dtype)
+        take_columns(front, (order + int(model.n_exact)).astype(np.int64), masks)
+        return order, masks, _cull.cones(n[order], c[order])
+
+    t = model.point_faces
+    return _CULLING[_CULLING.token((model.front_masks, t.n, t.c), build)]
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class PointFaces:
     """The point-form faces as the kernels read them: closed meshes in `_cull.face_order`
@@ -88,18 +109,14 @@ class PointFaces:
 
     @staticmethod
     def of(model, front: np.ndarray, back: np.ndarray, closed: bool) -> PointFaces:
+        """The point-form faces of ``model`` (a `SoftModel`; ``front``, ``back``: the host
+        views of its masks)."""
         rows, ne = point_rows(model), int(model.n_exact)
         valid = np.ascontiguousarray(np.asarray(model.valid)[ne:], np.float32)
-        n, c = np.stack(rows[0:3], axis=1), np.stack(rows[3:6], axis=1)
         if not closed or not len(valid):
             return PointFaces(rows, (front, back, ne), valid, _cull.never_cones(len(valid)))
-        order = _cull.face_order(n.astype(np.float64), c.astype(np.float64))
-        from ._numba_shared import take_columns
-
-        masks = np.empty((front.shape[0], len(order)), front.dtype)
-        take_columns(front, (order + ne).astype(np.int64), masks)
+        order, masks, cones = _culling(model, front, rows)
         rows = tuple(np.ascontiguousarray(r[order]) for r in rows)
-        cones = _cull.cones(n[order].astype(np.float64), c[order].astype(np.float64))
         return PointFaces(rows, (masks, masks, 0), np.ascontiguousarray(valid[order]), cones)
 
 

@@ -16,10 +16,10 @@ log and exp computed from the float bits and a polynomial so that they vectorise
 `views` takes the eyes in blocks of neighbours and the faces in tiles (`TILE`): each tile
 is summed for every eye of a block in turn while its rows are in cache, and on a closed
 mesh only over the chunks of `_layout.CHUNK` faces that the eye may see the front of
-(`_cull`; runs of such chunks, gaps of up to `GAP` chunks bridged). `views_grad` adds the sums' derivatives by the eye and by the
-interpolation weights (`_layout.GRAD_SIZE` values per view). Forward and derivatives on
-CPU in float32; other devices and float64 use the JAX functions, and the tests compare the
-two.
+(`_cull`; runs of such chunks, gaps of up to `GAP` chunks bridged). `views_grad` adds
+the sums' derivatives by the eye and by the interpolation weights (`_layout.GRAD_SIZE`
+values per view). Forward and derivatives on CPU in float32; other devices and float64 use
+the JAX functions, and the tests compare the two.
 
 Module-level functions, so that numba caches the compiled code on disk (``cache=True``).
 """
@@ -44,7 +44,7 @@ from ._numba_shared import (
 )
 
 f32 = np.float32
-GAP = 2
+GAP = 3
 TILE = 8192  # faces summed for every eye of a block in turn (a multiple of `CHUNK`)
 
 

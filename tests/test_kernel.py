@@ -246,7 +246,6 @@ def test_chunk_culling_skips_only_faces_turned_away():
     backs that eye sees (N.(e - c) < 0 in float64, so a = 0 on a closed mesh), from eyes
     near the surface to far ones; and the test does rule chunks out."""
     from vpq_jax._soft._backend import _host
-    from vpq_jax._soft._backend._layout import CHUNK
     from vpq_jax._soft._backend._numba_shared import chunk_flags
 
     mesh = vq.load_mesh(_torus())
@@ -257,11 +256,12 @@ def test_chunk_culling_skips_only_faces_turned_away():
     c0, r = np.asarray(model.center, np.float64), float(model.radius)
     eyes = (_eyes_around(mesh, 200, 11) - c0) / r
     eyes[:50] *= 0.45  # a few inside the ball of the torus, near its surface
-    flags = np.empty(len(point.cones[0]), np.uint8)
+    cones, chunk = point.cull
+    flags = np.empty(len(cones[0]), np.uint8)
     culled = 0
     for e in eyes.astype(np.float32):
-        chunk_flags(e, point.cones, flags)
-        off = np.repeat(flags == 0, CHUNK)[: len(n)]
+        chunk_flags(e, cones, flags)
+        off = np.repeat(flags == 0, chunk)[: len(n)]
         culled += off.sum()
         facing = np.einsum("fi,fi->f", n[off], e.astype(np.float64) - c[off])
         assert np.all(facing < 0)

@@ -29,6 +29,7 @@ import numpy as np
 from jaxtyping import Array, Bool, Float
 
 from .._geometry._mesh import Mesh
+from ._backend._cull import face_order
 
 FORMS = ("auto", "exact", "point")
 # form="auto": faces whose extent (largest centroid-to-vertex distance) exceeds this many
@@ -45,16 +46,21 @@ def face_extents(mesh: Mesh) -> Float[np.ndarray, " faces"]:
 
 
 def split_faces(mesh: Mesh, form: str) -> tuple[np.ndarray, np.ndarray]:
-    """Face indices for the exact and for the point form under ``form``."""
+    """Face indices for the exact and for the point form under ``form``: the exact-form
+    faces in mesh order, the point-form faces in the order the host's forward kernel culls
+    them in (`_backend._cull.face_order`: consecutive faces lie close and face alike)."""
     if form not in FORMS:
         raise ValueError(f"unknown solid angle form {form!r}: use one of {FORMS}")
     every, none = np.arange(mesh.num_faces), np.zeros(0, dtype=np.int64)
     if form == "exact":
         return every, none
     if form == "point":
-        return none, every
-    big = face_extents(mesh) > AUTO_EXACT_EXTENT
-    return every[big], every[~big]
+        exact, point = none, every
+    else:
+        big = face_extents(mesh) > AUTO_EXACT_EXTENT
+        exact, point = every[big], every[~big]
+    order = face_order(mesh.face_normals[point], mesh.local(mesh.centroids[point]))
+    return exact, point[order]
 
 
 class FaceTable(eqx.Module):

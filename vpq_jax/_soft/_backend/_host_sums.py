@@ -30,7 +30,6 @@ import dataclasses
 import numpy as np
 from jaxtyping import Float, Int
 
-from ..._state import Tokens
 from .._occlusion import LEVELS
 from . import _cull
 from ._layout import D_EYE, D_WEIGHTS, GRAD_SIZE, SUMS, K, exact_rows, inv_width, point_rows
@@ -76,48 +75,30 @@ def weights(
     return np.ascontiguousarray(idx[:, :K]), w.astype(np.float32), dw
 
 
-# Closed models' point-form faces in their culling order: (order, masks in that order,
-# cones), shared by models with the same masks and faces (VMI's search model is the base
-# model with another log q), keyed by those arrays as `_host` keys its registry
-_CULLING: Tokens[tuple] = Tokens(8)
-
-
-def _culling(model, front: np.ndarray, rows: tuple[np.ndarray, ...]) -> tuple:
-    def build() -> tuple:
-        from ._numba_shared import take_columns
-
-        n, c = (np.stack(r, axis=1).astype(np.float64) for r in (rows[0:3], rows[3:6]))
-        order = _cull.face_order(n, c)
-        masks = np.empty((front.shape[0], len(order)), front.dtype)
-        take_columns(front, (order + int(model.n_exact)).astype(np.int64), masks)
-        return order, masks, _cull.cones(n[order], c[order])
-
-    t = model.point_faces
-    return _CULLING[_CULLING.token((model.front_masks, t.n, t.c), build)]
-
-
 @dataclasses.dataclass(frozen=True, eq=False)
 class PointFaces:
-    """The point-form faces as the kernels read them: closed meshes in `_cull.face_order`
-    (rows, masks and valid flags copied in that order, chunk cones for the culling), open
-    meshes in the model's order (the model's masks from column ``col0``, no culling)."""
+    """The point-form faces as the kernels read them: their rows, the masks (the model's,
+    from column ``col0``), valid flags, and for a closed mesh the cones of their chunks
+    (`_cull.cones`; cones that cull nothing for an open mesh, whose back sides are seen)."""
 
     rows: tuple[np.ndarray, ...]  # 8 (faces,) rows, `_layout.point_rows`
     masks: tuple[np.ndarray, np.ndarray, int]  # front, back, first column of these faces
     valid: np.ndarray
-    cones: tuple[np.ndarray, ...]  # 9 (chunks,) rows, `_cull.cones`
+    cull: tuple[tuple[np.ndarray, ...], int]  # 9 (chunks,) rows (`_cull.cones`), chunk size
 
     @staticmethod
     def of(model, front: np.ndarray, back: np.ndarray, closed: bool) -> PointFaces:
         """The point-form faces of ``model`` (a `SoftModel`; ``front``, ``back``: the host
-        views of its masks)."""
+        views of its masks). Culling works in any face order and gains most in the one
+        `SoftModel.build` stores them in (`_solid_angle.split_faces`: `_cull.face_order`)."""
         rows, ne = point_rows(model), int(model.n_exact)
         valid = np.ascontiguousarray(np.asarray(model.valid)[ne:], np.float32)
-        if not closed or not len(valid):
-            return PointFaces(rows, (front, back, ne), valid, _cull.never_cones(len(valid)))
-        order, masks, cones = _culling(model, front, rows)
-        rows = tuple(np.ascontiguousarray(r[order]) for r in rows)
-        return PointFaces(rows, (masks, masks, 0), np.ascontiguousarray(valid[order]), cones)
+        if closed:
+            n, c = (np.stack(r, axis=1).astype(np.float64) for r in (rows[0:3], rows[3:6]))
+            cones = _cull.cones(n, c, _cull.CHUNK)
+        else:
+            cones = _cull.never_cones(len(valid), _cull.CHUNK)
+        return PointFaces(rows, (front, back, ne), valid, (cones, _cull.CHUNK))
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -139,8 +120,7 @@ class HostModel:
     @staticmethod
     def of(model) -> HostModel:
         """The host views of ``model`` (a `SoftModel`; `np.asarray` of a CPU array is a
-        view, so only the float32 rows are copies, and for a closed mesh the point-form
-        faces' masks in their culling order, `PointFaces`)."""
+        view, so only the float32 rows are copies)."""
         front = np.ascontiguousarray(np.asarray(model.front_masks))
         closed = bool(model.closed)
         back = front if closed else np.ascontiguousarray(np.asarray(model.back_masks))
@@ -181,7 +161,7 @@ class HostModel:
             order, starts = _cull.view_blocks(eyes, _threads())
             p = self.point
             part = np.zeros((n, 4), np.float64)
-            args = (p.masks, p.rows, p.cones, self.closed, self.inv_width)
+            args = (p.masks, p.rows, *p.cull, self.closed, self.inv_width)
             by = (eyes[order], idx[order], w[order])
             _numba_point.views(*by, *args, scales[order], p.valid, starts, part)
             out[order] += part.astype(np.float32)

@@ -5,8 +5,7 @@ Per eye the kernels give the sums s0 = sum a_i, s1 = sum a_i log a_i and s2 = su
 (`SUMS` values; the forward kernels add s3, the heuristic's), and with derivatives
 `GRAD_SIZE` values: the sums, d s_k / d e (3 x 3, row k = d s_k / d e, `D_EYE`) and
 d s_k / d w_j by the k interpolation weights (3 x K, `D_WEIGHTS`), which the host bridge
-chains with d w / d e (`_host_sums.weights`). The point-form faces are culled in chunks of
-`CHUNK` faces (`_cull`).
+chains with d w / d e (`_host_sums.weights`).
 
 numpy only: the host bridge reads it without importing numba.
 """
@@ -16,9 +15,6 @@ from __future__ import annotations
 import numpy as np
 
 K = 6  # sample views interpolated per eye: the kernels unroll this many (w0..w5)
-# Point-form faces per culling chunk of the forward kernel (`_cull`): a chunk is skipped
-# for an eye that all its faces turn their backs to (closed meshes)
-CHUNK = 32
 SUMS = 3  # s0, s1, s2
 D_EYE = slice(SUMS, SUMS + SUMS * 3)
 D_WEIGHTS = slice(D_EYE.stop, D_EYE.stop + SUMS * K)

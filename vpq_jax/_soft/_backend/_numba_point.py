@@ -15,7 +15,7 @@ log and exp computed from the float bits and a polynomial so that they vectorise
 
 `views` takes the eyes in blocks of neighbours and the faces in tiles (`TILE`): each tile
 is summed for every eye of a block in turn while its rows are in cache, and on a closed
-mesh only over the chunks of `_layout.CHUNK` faces that the eye may see the front of
+mesh only over the chunks of faces (`_cull.CHUNK`) that the eye may see the front of
 (`_cull`; runs of such chunks, gaps of up to `GAP` chunks bridged). `views_grad` adds
 the sums' derivatives by the eye and by the interpolation weights (`_layout.GRAD_SIZE`
 values per view). Forward and derivatives on CPU in float32; other devices and float64 use
@@ -27,7 +27,6 @@ Module-level functions, so that numba caches the compiled code on disk (``cache=
 import numba as nb
 import numpy as np
 
-from ._layout import CHUNK
 from ._numba_shared import (
     JIT,
     TINY,
@@ -45,7 +44,7 @@ from ._numba_shared import (
 
 f32 = np.float32
 GAP = 3
-TILE = 8192  # faces summed for every eye of a block in turn (a multiple of `CHUNK`)
+TILE = 8192  # faces summed for every eye of a block in turn (rounded to whole chunks)
 
 
 @nb.njit(**JIT, inline="always")
@@ -131,14 +130,14 @@ def _heuristic(a_f, n, scale, valid, lo):
 
 
 @nb.njit(**JIT)
-def _eye_tile(e, idx, w, masks, rows, closed, inv_width, t0, t1, seen, scale, valid, a_f, acc):
+def _eye_tile(e, idx, w, masks, rows, closed, inv_width, chunk, t0, t1, seen, scale, valid, a_f, acc):  # fmt: skip  # noqa: E501
     """Add the sums (s0, s1, s2, s3) of the faces t0..t1-1 at eye ``e`` to ``acc``, over the
-    runs of chunks ``seen`` (`_numba_shared.chunk_flags`) does not rule out; s3 only for
-    ``scale`` > 0 (the heuristic's pixels per steradian)."""
+    runs of chunks of ``chunk`` faces that ``seen`` (`_numba_shared.chunk_flags`) does not
+    rule out; s3 only for ``scale`` > 0 (the heuristic's pixels per steradian)."""
     front, back, col0 = masks
     f, b = sample_rows(front, idx, col0), sample_rows(back, idx, col0)
     ws = (w[0], w[1], w[2], w[3], w[4], w[5])
-    c, stop = t0 // CHUNK, -(-t1 // CHUNK)
+    c, stop = t0 // chunk, -(-t1 // chunk)
     while c < stop:
         if seen[c] == 0:
             c += 1
@@ -149,7 +148,7 @@ def _eye_tile(e, idx, w, masks, rows, closed, inv_width, t0, t1, seen, scale, va
             if seen[c] != 0:
                 last = c
         c = last + 1
-        lo, hi = first * CHUNK, min(c * CHUNK, t1)
+        lo, hi = first * chunk, min(c * chunk, t1)
         s0, s1, s2 = _run((e[0], e[1], e[2]), ws, f, b, rows, closed, inv_width, lo, hi, a_f)
         acc[0] += s0
         acc[1] += s1
@@ -159,22 +158,23 @@ def _eye_tile(e, idx, w, masks, rows, closed, inv_width, t0, t1, seen, scale, va
 
 
 @nb.njit(**JIT)
-def _block(eyes, idx, w, masks, rows, cones, closed, inv_width, scales, valid, v0, v1, out):
+def _block(eyes, idx, w, masks, rows, cones, chunk, closed, inv_width, scales, valid, v0, v1, out):  # fmt: skip  # noqa: E501
     """The sums of the eyes v0..v1-1 into ``out``: their chunk flags, then the faces tile
     by tile (`TILE`), each tile for every eye of the block while its rows are in cache."""
     n = rows[0].shape[0]
-    chunks = -(-n // CHUNK)
+    chunks = cones[0].shape[0]
+    tile = max(TILE // chunk, 1) * chunk
     seen = np.empty((v1 - v0, chunks), np.uint8)
     for j in range(v1 - v0):
         chunk_flags(eyes[v0 + j], cones, seen[j])
     acc = np.zeros((v1 - v0, 4), np.float64)
-    a_f = np.empty(TILE, np.float32)
-    for t0 in range(0, n, TILE):
-        t1 = min(t0 + TILE, n)
+    a_f = np.empty(tile, np.float32)
+    for t0 in range(0, n, tile):
+        t1 = min(t0 + tile, n)
         for j in range(v1 - v0):
             v = v0 + j
             _eye_tile(
-                eyes[v], idx[v], w[v], masks, rows, closed, inv_width, t0, t1, seen[j],
+                eyes[v], idx[v], w[v], masks, rows, closed, inv_width, chunk, t0, t1, seen[j],
                 scales[v], valid, a_f, acc[j],
             )  # fmt: skip
     for j in range(v1 - v0):
@@ -183,14 +183,15 @@ def _block(eyes, idx, w, masks, rows, cones, closed, inv_width, scales, valid, v
 
 
 @nb.njit(parallel=True, **JIT)
-def views(eyes, idx, w, masks, rows, cones, closed, inv_width, scales, valid, starts, out):
+def views(eyes, idx, w, masks, rows, cones, chunk, closed, inv_width, scales, valid, starts, out):  # fmt: skip  # noqa: E501
     """The sums (s0, s1, s2, s3) of every eye into ``out[v]``, by blocks of eyes
     ``starts[b]:starts[b + 1]`` (`_cull.view_blocks`) over numba's threads; s3 only where
-    ``scales[v]`` > 0. ``masks`` is (front, back, first column of these faces)."""
+    ``scales[v]`` > 0. ``masks`` is (front, back, first column of these faces); ``cones``
+    those of the chunks of ``chunk`` faces (`_cull.cones`)."""
     for blk in nb.prange(starts.shape[0] - 1):
         _block(
-            eyes, idx, w, masks, rows, cones, closed, inv_width, scales, valid, starts[blk],
-            starts[blk + 1], out,
+            eyes, idx, w, masks, rows, cones, chunk, closed, inv_width, scales, valid,
+            starts[blk], starts[blk + 1], out,
         )  # fmt: skip
 
 

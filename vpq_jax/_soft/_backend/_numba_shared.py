@@ -194,31 +194,22 @@ def store_grad(out, s0, s1, s2, acc):
         out[3 + j] = acc[j]
 
 
-@nb.njit(parallel=True, cache=True, nogil=True)
-def take_columns(masks, cols, out):
-    """out[j, i] = masks[j, cols[i]]: the mask rows in another face order (`_cull`)."""
-    for j in nb.prange(masks.shape[0]):
-        row, dst = masks[j], out[j]
-        for i in range(cols.shape[0]):
-            dst[i] = row[cols[i]]
-
-
 @nb.njit(**JIT)
 def chunk_flags(e, cones, flags):
     """flags[c] = 0 where every face of chunk ``c`` turns its back to the eye ``e`` (so has
-    a = 0 on a closed mesh), else 1, from the chunk's cone (`_cull.cones`: unit axis, cos
-    and sin of the half-angle, centre and radius of the centroids' ball). With v = e - p
-    at angle beta to the axis, N.(e - c) <= |v| cos(max(beta - alpha, 0)) + rho for every
-    face (unit normal N within the cone, centroid c within the ball), and that is < 0 iff
-    beta > alpha and v.axis cos(alpha) + |v x axis| sin(alpha) + rho < 0."""
-    ax, ay, az, px, py, pz, ca, sa, rho = cones
+    a = 0 on a closed mesh), else 1, from the chunk's cone (`_cull.cones`: unit axis, the
+    centroids' mean p, cos and sin of the half-angle alpha, the largest offset
+    m = N.(p - c) of a face, N unit). With v = e - p at angle beta to the axis,
+    N.(e - c) = N.v + N.(p - c) <= |v| cos(max(beta - alpha, 0)) + m for every face, a
+    bound that is < 0 iff beta > alpha and v.axis cos(alpha) + |v x axis| sin(alpha) + m < 0."""
+    ax, ay, az, px, py, pz, ca, sa, off = cones
     e0, e1, e2 = e[0], e[1], e[2]
     for c in range(flags.shape[0]):
         v0, v1, v2 = e0 - px[c], e1 - py[c], e2 - pz[c]
         vv = v0 * v0 + v1 * v1 + v2 * v2
         dot = ax[c] * v0 + ay[c] * v1 + az[c] * v2  # |v| cos(beta)
         perp = np.sqrt(max(vv - dot * dot, f32(0.0)))  # |v| sin(beta)
-        behind = (dot < np.sqrt(vv) * ca[c]) & (dot * ca[c] + perp * sa[c] + rho[c] < 0)
+        behind = (dot < np.sqrt(vv) * ca[c]) & (dot * ca[c] + perp * sa[c] + off[c] < 0)
         flags[c] = np.uint8(1) - np.uint8(behind)
 
 

@@ -432,11 +432,12 @@ def host_against_baseline(model: Any, eyes: Any, ref: str, repeats: int) -> dict
     import jax
     from _baseline import baseline_package
 
+    from vpq_jax._soft._backend._cull import CHUNK
     from vpq_jax._soft._model import SOFT_MEASURES
 
     pkg = baseline_package(ref)
     old_sweep = __import__(f"{pkg}._soft._backend._host", fromlist=["sweep"]).sweep
-    out: dict[str, Any] = {"ref": ref, "repeats": max(repeats, 5)}
+    out: dict[str, Any] = {"ref": ref, "repeats": max(repeats, 5), "chunk": CHUNK}
     for label, names in (("H and KL", ("entropy", "kl")), ("all four", tuple(SOFT_MEASURES))):
         calls = {
             "old": lambda names=names: old_sweep(model, eyes, names),
@@ -848,8 +849,8 @@ def main(argv: list[str] | None = None) -> int:
         f"gather per sample used); not read, not counted: {', '.join(bpv['unused']) or '-'}. "
         f"This is logical traffic: the per-face rows ({rows_mb:.1f} MB here) are re-read for "
         f"every view (sweep backend: {backend}; the numba kernel reads them once per block of "
-        "up to 8 neighbouring eyes and tile of 8192 faces, and on a closed mesh skips the "
-        "chunks of faces that turn their backs to an eye (section 4); the JAX path one pass "
+        "neighbouring eyes and tile of faces, and on a closed mesh skips the chunks of faces "
+        "that turn their backs to an eye (section 4); the JAX path one pass "
         "per batch of views) and may partly come from the CPU caches, so DRAM traffic can be "
         "lower. Peaks are measured at the start and at the end of the "
         f"run and the best of each is used; the sweep time is the fastest {main_spec.name} median "
@@ -879,11 +880,13 @@ def main(argv: list[str] | None = None) -> int:
             "vpq_jax/ imported as a package of its own), on the same model and eyes. That "
             "commit's kernel summed every face for one eye after the other; this one takes "
             "blocks of neighbouring eyes over tiles of faces and skips, on closed meshes, the "
-            "chunks of 32 faces whose normal cone faces away from the eye (_soft/_backend/"
-            "_cull.py), and finds the sample views' nearest directions in numba instead of "
-            "numpy's argpartition. Relative differences are |new - old| / |old| over the "
-            "views; the float64 reference is the JAX backend on the model's arrays cast to "
-            "float64, at 64 of the eyes."
+            f"chunks of {base['chunk']} faces whose normal cone faces away from the eye "
+            "(_soft/_backend/_cull.py; SoftModel.build stores the point-form faces in that "
+            "order, which the old kernel, summing every face, does not depend on), and finds "
+            "the sample views' nearest directions in numba instead of numpy's argpartition. "
+            "Relative differences are |new - old| / |old| over the views; the float64 "
+            "reference is the JAX backend on the model's arrays cast to float64, at 64 of the "
+            "eyes."
         )
     print(
         f"\nTotal {time.perf_counter() - t_start:.0f} s; process ru_maxrss at the end "

@@ -6,10 +6,14 @@ s1 = sum a_i log a_i, s2 = sum a_i log q_i and s3 (the heuristic's, when pixel s
 given) that `_finish.sums_to_measures` turns into the measures; `HostModel.sums_grad(eyes)`
 gives s0..s2 and d s_k / d e. It computes what `SoftModel._parts` computes:
 
-* the k = `_layout.K` sample views nearest the eye and their weights
-  (`SoftModel._weights`), and the weights' derivatives by the eye, in numpy (`weights`);
+* the k = `_layout.K` sample views nearest the eye (`_numba_shared.nearest`: per eye in
+  numba, 3 ms for 2562 eyes against 60 ms for numpy's argpartition over the eyes x
+  samples similarities, same neighbours) and their weights (`SoftModel._weights`), and
+  the weights' derivatives by the eye, in numpy (`weights`);
 * the exact-form faces in `_numba_exact`, the point-form faces in `_numba_point`; each
   returns its sums' derivatives by the eye and by the weights (`_layout`), chained here.
+  `sums` gives the point-form kernel its eyes in blocks of neighbours and, for a closed
+  mesh, the cones of its chunks of faces, so that it skips those turned away (`_cull`).
 
 Why: XLA on CPU spent 2-5 s compiling the per-face programs of every new mesh (their
 shapes differ), which dominated a `best_view` call. With the faces on the host, the
@@ -160,10 +164,13 @@ class HostModel:
         if self.n_point:
             order, starts = _cull.view_blocks(eyes, _threads())
             p = self.point
+            cones, chunk = p.cull
+            opts = (self.closed, self.inv_width, chunk)
             part = np.zeros((n, 4), np.float64)
-            args = (p.masks, p.rows, *p.cull, self.closed, self.inv_width)
             by = (eyes[order], idx[order], w[order])
-            _numba_point.views(*by, *args, scales[order], p.valid, starts, part)
+            _numba_point.views(
+                *by, p.masks, p.rows, cones, opts, scales[order], p.valid, starts, part
+            )
             out[order] += part.astype(np.float32)
         return out
 

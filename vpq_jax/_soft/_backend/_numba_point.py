@@ -130,11 +130,13 @@ def _heuristic(a_f, n, scale, valid, lo):
 
 
 @nb.njit(**JIT)
-def _eye_tile(e, idx, w, masks, rows, closed, inv_width, chunk, t0, t1, seen, scale, valid, a_f, acc):  # fmt: skip  # noqa: E501
+def _eye_tile(e, idx, w, masks, rows, opts, t0, t1, seen, scale, valid, a_f, acc):
     """Add the sums (s0, s1, s2, s3) of the faces t0..t1-1 at eye ``e`` to ``acc``, over the
-    runs of chunks of ``chunk`` faces that ``seen`` (`_numba_shared.chunk_flags`) does not
-    rule out; s3 only for ``scale`` > 0 (the heuristic's pixels per steradian)."""
+    runs of chunks that ``seen`` (`_numba_shared.chunk_flags`) does not rule out; s3 only
+    for ``scale`` > 0 (the heuristic's pixels per steradian). ``opts``: (closed, 1 / width,
+    faces per chunk)."""
     front, back, col0 = masks
+    closed, inv_width, chunk = opts
     f, b = sample_rows(front, idx, col0), sample_rows(back, idx, col0)
     ws = (w[0], w[1], w[2], w[3], w[4], w[5])
     c, stop = t0 // chunk, -(-t1 // chunk)
@@ -158,10 +160,11 @@ def _eye_tile(e, idx, w, masks, rows, closed, inv_width, chunk, t0, t1, seen, sc
 
 
 @nb.njit(**JIT)
-def _block(eyes, idx, w, masks, rows, cones, chunk, closed, inv_width, scales, valid, v0, v1, out):  # fmt: skip  # noqa: E501
+def _block(eyes, idx, w, masks, rows, cones, opts, scales, valid, v0, v1, out):
     """The sums of the eyes v0..v1-1 into ``out``: their chunk flags, then the faces tile
     by tile (`TILE`), each tile for every eye of the block while its rows are in cache."""
     n = rows[0].shape[0]
+    chunk = opts[2]
     chunks = cones[0].shape[0]
     tile = max(TILE // chunk, 1) * chunk
     seen = np.empty((v1 - v0, chunks), np.uint8)
@@ -174,8 +177,8 @@ def _block(eyes, idx, w, masks, rows, cones, chunk, closed, inv_width, scales, v
         for j in range(v1 - v0):
             v = v0 + j
             _eye_tile(
-                eyes[v], idx[v], w[v], masks, rows, closed, inv_width, chunk, t0, t1, seen[j],
-                scales[v], valid, a_f, acc[j],
+                eyes[v], idx[v], w[v], masks, rows, opts, t0, t1, seen[j], scales[v], valid,
+                a_f, acc[j],
             )  # fmt: skip
     for j in range(v1 - v0):
         for k in range(4):
@@ -183,15 +186,16 @@ def _block(eyes, idx, w, masks, rows, cones, chunk, closed, inv_width, scales, v
 
 
 @nb.njit(parallel=True, **JIT)
-def views(eyes, idx, w, masks, rows, cones, chunk, closed, inv_width, scales, valid, starts, out):  # fmt: skip  # noqa: E501
+def views(eyes, idx, w, masks, rows, cones, opts, scales, valid, starts, out):
     """The sums (s0, s1, s2, s3) of every eye into ``out[v]``, by blocks of eyes
     ``starts[b]:starts[b + 1]`` (`_cull.view_blocks`) over numba's threads; s3 only where
-    ``scales[v]`` > 0. ``masks`` is (front, back, first column of these faces); ``cones``
-    those of the chunks of ``chunk`` faces (`_cull.cones`)."""
+    ``scales[v]`` > 0. ``masks``: (front, back, first column of these faces); ``cones``:
+    those of the chunks (`_cull.cones`); ``opts``: (closed, 1 / width, faces per chunk:
+    an argument, not a constant, so that it is the one the cones were built for)."""
     for blk in nb.prange(starts.shape[0] - 1):
         _block(
-            eyes, idx, w, masks, rows, cones, chunk, closed, inv_width, scales, valid,
-            starts[blk], starts[blk + 1], out,
+            eyes, idx, w, masks, rows, cones, opts, scales, valid, starts[blk],
+            starts[blk + 1], out,
         )  # fmt: skip
 
 

@@ -1,7 +1,9 @@
-"""numba code both kernels (`_numba_point`, `_numba_exact`) share: the log of float32 from
-its bits, the interpolated masks of the k = `K` sample views, the side of a face the eye
-sees, the sum s1 = sum a log a, and the gradient accumulation (the sums' derivatives by the
-eye and by the weights). Imported on first use (importing numba takes ~0.5 s).
+"""numba code both kernels (`_numba_point`, `_numba_exact`) share: log and 1 - exp(-x) of
+float32 from its bits (a bitcast intrinsic, so that the loops calling them vectorise), the
+interpolated masks of the k = `K` sample views, the side of a face the eye sees, the sum
+s1 = sum a log a, the gradient accumulation (the sums' derivatives by the eye and by the
+weights), the chunk test of the forward kernel's culling (`_cull`) and the sample views
+nearest each eye. Imported on first use (importing numba takes ~0.5 s).
 
 Every helper that runs inside a per-face loop is ``inline="always"``, so that the loop
 still compiles to one loop body (the 27 accumulators of `add_grad` travel as one tuple).

@@ -115,10 +115,14 @@ def view_blocks(
 ) -> tuple[Int[np.ndarray, " views"], Int[np.ndarray, " blocks_plus_1"]]:
     """(order, starts): the eyes ``order[starts[b]:starts[b + 1]]`` form block ``b``, up to
     `BLOCK` eyes whose directions are neighbours (consecutive in the Morton order of the
-    unit direction), and at least ``threads`` blocks when there are that many eyes."""
+    unit direction), and at least ``threads`` blocks when there are that many eyes. A few
+    eyes keep their order (the Morton code's numpy calls cost ~30 us)."""
     n = len(eyes)
-    u = eyes / np.maximum(np.linalg.norm(eyes, axis=1, keepdims=True), 1e-30)
-    order = np.argsort(morton(u, POSITION_BITS), kind="stable")
+    if n <= BLOCK:
+        order = np.arange(n)
+    else:
+        u = eyes / np.maximum(np.linalg.norm(eyes, axis=1, keepdims=True), 1e-30)
+        order = np.argsort(morton(u, POSITION_BITS), kind="stable")
     size = int(np.clip(-(-n // max(threads, 1)), 1, BLOCK))
     starts = np.append(np.arange(0, n, size), n).astype(np.int64)
     return order, starts

@@ -47,11 +47,15 @@ def baseline_package(ref: str) -> str:
             capture_output=True,
             check=True,
         ).stdout
-        tmp = Path(tempfile.mkdtemp(dir=CACHE.parent if CACHE.parent.exists() else None))
-        with tarfile.open(fileobj=io.BytesIO(tar)) as t:
-            t.extractall(tmp, filter="data")
         root.mkdir(parents=True, exist_ok=True)
-        (tmp / "vpq_jax").rename(root / name)
+        with tempfile.TemporaryDirectory(dir=root) as tmp:
+            with tarfile.open(fileobj=io.BytesIO(tar)) as t:
+                t.extractall(tmp, filter="data")
+            try:
+                (Path(tmp) / "vpq_jax").rename(root / name)
+            except OSError:  # another process extracted it first
+                if not (root / name / "__init__.py").is_file():
+                    raise
     if str(root) not in sys.path:
         sys.path.insert(0, str(root))
     importlib.import_module(name)

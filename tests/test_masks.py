@@ -112,3 +112,30 @@ def test_unknown_rays_option_is_an_error() -> None:
     mesh = vq.load_mesh(trimesh.creation.box())
     with pytest.raises(ValueError, match="rays must be one of"):
         vq.SoftModel.build(mesh, samples=20, rays="some")
+
+
+def test_rank_correlation_is_spearmans_rho() -> None:
+    from scipy.stats import spearmanr
+
+    from vpq_jax._soft._model import rank_correlation
+
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=200)
+    b = a + 0.5 * rng.normal(size=200)
+    assert rank_correlation(a, b) == pytest.approx(spearmanr(a, b).statistic, abs=1e-12)
+    assert rank_correlation(a, np.full(200, 2.0)) == 1.0  # constant values agree
+
+
+def test_refining_build_stops_where_the_ranking_settles() -> None:
+    """A box's views rank alike at 321 and 642 sample views (no occlusion: the masks are
+    exact), so a refining build from 642 stops there; without min_samples it takes all."""
+    mesh = vq.load_mesh(trimesh.creation.box((1.0, 2.0, 3.0)))
+    refined = vq.SoftModel.build(mesh, samples=2562, min_samples=642, points=2048)
+    assert refined.front_masks.shape == (642, 12)
+    assert refined.sample_dirs.shape == (642, 3)
+    full = vq.SoftModel.build(mesh, samples=2562, points=2048)
+    assert full.front_masks.shape == (2562, 12)
+    # the same coarse-to-fine order: its first 642 sample views are the refined model's
+    np.testing.assert_array_equal(
+        np.asarray(full.sample_dirs[:642]), np.asarray(refined.sample_dirs)
+    )

@@ -10,6 +10,7 @@ persistent compilation cache in a temporary directory (`worker_env`).
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import multiprocessing
@@ -43,6 +44,9 @@ from vpq_jax._cli._main import main
 
 REPO = Path(__file__).resolve().parents[1]
 N_BOXES = 20
+# How far two processes' batch results may differ: numba's compiled and cache-loaded
+# gradient kernels differ by an ulp in their sums, which BFGS can carry to 2e-5 in an eye.
+NUMBA_ULP = 1e-4
 SMALL = {"starts": 4, "coarse": 162, "resolution": 128, "max_steps": 20, "samples": 300}
 SMALL_ARGS = [f"--{k.replace('_', '-')}={v}" for k, v in SMALL.items()]
 KILL_AFTER = 5  # rows
@@ -231,7 +235,11 @@ def test_inline_batch_rows(inline, meshes: Path) -> None:
 
 def test_rows_equal_direct_calls(inline, meshes: Path) -> None:
     """Reference: best_view and select_views called here with the same options (the
-    batch computes with jax_enable_x64 off, `BatchOptions.x64`, whatever this process's)."""
+    batch computes with jax_enable_x64 off, `BatchOptions.x64`, whatever this process's).
+    Equal to `NUMBA_ULP`, not bit for bit: the numba gradient kernels give sums that differ
+    by an ulp (6e-8) between a process that compiled them and one that loaded them from
+    numba's cache (measured on ac71fb4 too), and from a fresh cache these boxes' BFGS paths
+    then end 2e-5 apart."""
     import jax
 
     rows = {r["path"]: r for r in inline.rows}
@@ -251,16 +259,17 @@ def test_rows_equal_direct_calls(inline, meshes: Path) -> None:
             )
             sel = vq.select_views(mesh, 2, candidates=42, distance=3.0, model=model, resolution=128)
         row = rows[str(box)]
-        assert row["eye"] == res.eye.tolist()
-        assert row["exact_value"] == res.exact_value and row["soft_value"] == res.value
-        assert row["exact_entropy"] == res.exact["entropy"]
-        assert row["exact_error"] == res.exact_error
+        # to NUMBA_ULP: see the docstring
+        close = functools.partial(np.testing.assert_allclose, rtol=NUMBA_ULP, atol=NUMBA_ULP)
+        close(row["eye"], res.eye)
+        close([row["exact_value"], row["soft_value"]], [res.exact_value, res.value])
+        close(row["exact_entropy"], res.exact["entropy"])
+        close(row["exact_error"], res.exact_error)
         for k in ("kl", "entropy", "entropy_background"):
-            assert row[f"exact_{k}_error"] == res.exact[f"{k}_error"]
-        assert row["selected_eyes"] == sel.eyes.tolist()
-        assert row["selected_kl"] == sel.exact_kl
-        assert row["selected_kl_error"] == sel.exact_kl_error
-        assert row["selected_view_kl_error"] == sel.exact_errors.tolist()
+            close(row[f"exact_{k}_error"], res.exact[f"{k}_error"])
+        close(row["selected_eyes"], sel.eyes)
+        close([row["selected_kl"], row["selected_kl_error"]], [sel.exact_kl, sel.exact_kl_error])
+        close(row["selected_view_kl_error"], sel.exact_errors)
 
 
 def _closed_form_kl(mesh, eyes: np.ndarray) -> np.ndarray:
@@ -788,8 +797,9 @@ def test_dask_local_cluster_gives_the_local_pool_results(
         local = pool[row["path"]]
         assert row["status"] == local["status"] and row["options"] == local["options"]
         if row["status"] == "ok":
-            np.testing.assert_allclose(row["eye"], local["eye"], rtol=1e-6, atol=1e-6)
-            assert row["exact_value"] == pytest.approx(local["exact_value"], rel=1e-6)
+            # NUMBA_ULP: the kernels' compiled and cache-loaded sums differ by an ulp
+            np.testing.assert_allclose(row["eye"], local["eye"], rtol=NUMBA_ULP, atol=NUMBA_ULP)
+            assert row["exact_value"] == pytest.approx(local["exact_value"], rel=NUMBA_ULP)
         else:
             assert row["error"] == local["error"]
 

@@ -65,8 +65,8 @@ MEASURES = SEARCH_MEASURES  # `best_view`'s measures (the registry's searchable 
 # views (`SoftModel.build(min_samples=...)`): from `SEARCH_MIN_SAMPLES` on, it doubles
 # them until the model's ranking of views stops changing, up to as many as
 # `SEARCH_MASK_BYTES` of masks allow (at most 2562, at least `SEARCH_FLOOR_SAMPLES`).
-# On the eight meshes of bench/soft_accuracy.py it stopped at 642 (lucy, chair, mug,
-# truck), 1284 (armadillo, bunny, knot) and 2562 (TestScene) views.
+# On the eight meshes of bench/soft_accuracy.py it stopped at 642 (lucy, bunny, chair,
+# mug, truck), 1284 (armadillo, knot) and 2562 (TestScene) views.
 SEARCH_MIN_SAMPLES = 642
 SEARCH_FLOOR_SAMPLES = 300
 SEARCH_MASK_BYTES = 2**28

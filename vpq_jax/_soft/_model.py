@@ -437,7 +437,7 @@ def _point_count(mesh: Mesh, points: int | None) -> int:
 # `_refine` stops where a model of n sample views ranks the n / 2 sample eyes it added as
 # the model without them does, to this rank correlation (for each solid-angle measure).
 # Over the eight meshes of bench/soft_accuracy.py this stopped at 642 views on lucy, the
-# chair, the mug and the truck, 1284 on armadillo, the bunny and the knot, 2562 on the
+# bunny, the chair, the mug and the truck, 1284 on armadillo and the knot, 2562 on the
 # TestScene; each then had rho >= 0.99 against the converged exact values (the README).
 CONVERGE_RHO = 0.99
 

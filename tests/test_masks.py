@@ -13,6 +13,17 @@ from vpq_jax._soft._model import sample_directions
 from vpq_jax._soft._occlusion import LEVELS, MaskBuilder, is_closed, sample_points
 
 
+def _build(mesh, eyes, order, closed, count, seed, reach, threads, rays):
+    """Front and back masks of ``eyes`` in their order, filled, and what they cost (every
+    level of `_masks.MaskBuild`, as `SoftModel.build` runs it without ``min_samples``)."""
+    with _masks.MaskBuild(mesh, eyes, order, closed, count, seed, threads, rays) as build:
+        for lo, hi in _masks.levels(len(eyes)):
+            build.cast(lo, hi, reach)
+        front, back = build.masks(len(eyes), reach)
+        rows = np.argsort(build.seq)
+        return front[rows], back[rows], build.stats
+
+
 def _scene() -> vq.Mesh:
     """A box behind a thin wall, a ball and an open floor (two triangles): an open mesh
     with occlusion."""
@@ -59,7 +70,7 @@ def test_every_ray_gives_the_reference_masks(closed_mesh: bool) -> None:
     eyes = 3.0 * sample_directions(200)
     order = np.random.default_rng(1).permutation(mesh.num_faces)
     reach = 0.4
-    front, back, stats = _masks.build_masks(mesh, eyes, order, closed, 4096, 0, reach, 2, "all")
+    front, back, stats = _build(mesh, eyes, order, closed, 4096, 0, reach, 2, "all")
     ref = _reference(mesh, eyes, order, closed, 4096, reach)
     np.testing.assert_array_equal(front, ref[0])
     if closed:
@@ -77,8 +88,8 @@ def test_adaptive_masks_cast_fewer_rays_and_agree(closed_mesh: bool) -> None:
     order = np.arange(mesh.num_faces)
     reach = 1.5 * 3.0 * np.sqrt(4 * np.pi / 400)
     args = (mesh, eyes, order, closed, 8192, 0, reach, 2)
-    f_all, b_all, s_all = _masks.build_masks(*args, "all")
-    f_ad, b_ad, s_ad = _masks.build_masks(*args, "adaptive")
+    f_all, b_all, s_all = _build(*args, "all")
+    f_ad, b_ad, s_ad = _build(*args, "adaptive")
     assert s_ad.pairs == s_all.pairs
     assert s_ad.rays < 0.8 * s_all.rays, (s_ad.rays, s_all.rays)
     wrong = np.mean(f_ad != f_all)

@@ -82,7 +82,7 @@ def sphere_points_bytes(n: int) -> int:
     return with_margin(SPHERE_POINT_BYTES * int(n))
 
 
-# `SoftModel.build` (`_soft._masks.build_masks`), which holds nothing of size (views x
+# `SoftModel.build` (`_soft._masks.MaskBuild`), which holds nothing of size (views x
 # faces) but the masks: per face and sample view, the front mask (1 B) and, for an open
 # mesh, the back mask (1 B), which the model then takes without a copy; per surface point
 # and sample view, its visibility bit (1/8 B). Per surface point: the points and their

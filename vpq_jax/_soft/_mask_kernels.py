@@ -28,9 +28,10 @@ def plan_rays(
     ragged, and it is what `grazing_fill` fills the other side with); otherwise (or
     without neighbours) it is cast. ``starts``: CSR offsets of each face's points.
     ``out`` = (row of bits to fill, cast indices, ray origins, directions, lengths; float32
-    rays start ``offset`` towards the eye). Returns (rays, points that needed an answer).
+    rays start ``offset`` towards the eye; n . (E - c) of every face, for `face_levels`).
+    Returns (rays, points that needed an answer).
     """
-    row, idx, org, dirs, dists = out
+    row, idx, org, dirs, dists, sides = out
     row[:] = 0
     m = len(near_rows)
     # the neighbours as scalars (a missing one repeats the first: the same answer)
@@ -44,6 +45,7 @@ def plan_rays(
     n, pairs = 0, 0
     for f in range(len(nc)):
         s = nx[f] * e0 + ny[f] * e1 + nz[f] * e2 - nc[f]
+        sides[f] = s
         if closed and s <= 0:
             continue
         sa = nx[f] * a[0] + ny[f] * a[1] + nz[f] * a[2] - nc[f]
@@ -87,12 +89,13 @@ def record_rays(hits, idx, n, row):
 
 
 @nb.njit(**JIT)
-def face_levels(row, starts, eye, nx, ny, nz, nc, pos, levels, front, back):
-    """The visible fraction of every face from ``eye``, as uint8 levels, from the bits
+def face_levels(row, starts, sides, pos, levels, front, back):
+    """The visible fraction of every face from one eye, as uint8 levels, from the bits
     ``row`` of its points (``starts``: CSR offsets of each face's points): into the front
-    row where the eye sees the face's front (n . (E - c) > 0), else into the back row (if
-    any: open meshes) where it sees the back (< 0), at the face's internal column
-    ``pos``. Entries of the side not seen are left for `fill_rows`."""
+    row where the eye sees the face's front (``sides``, n . (E - c) from `plan_rays`, > 0),
+    else into the back row (if any: open meshes) where it sees the back (< 0), at the
+    face's internal column ``pos``. Entries of the side not seen are left for
+    `fill_rows`."""
     has_back = back.shape[0] > 0
     for f in range(len(pos)):
         a, b = starts[f], starts[f + 1]
@@ -105,10 +108,9 @@ def face_levels(row, starts, eye, nx, ny, nz, nc, pos, levels, front, back):
             for p in range(a, b):
                 seen += (row[p >> 3] >> (p & 7)) & 1
             v = np.uint8(np.rint(seen * levels / (b - a)))
-        side = nx[f] * eye[0] + ny[f] * eye[1] + nz[f] * eye[2] - nc[f]
-        if side > 0:
+        if sides[f] > 0:
             front[pos[f]] = v
-        elif side < 0 and has_back:
+        elif sides[f] < 0 and has_back:
             back[pos[f]] = v
 
 

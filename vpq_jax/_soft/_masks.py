@@ -7,7 +7,8 @@ hundred (`levels`). From the views of the first level every point casts its ray.
 In a later level a point casts only where its neighbouring, already decided sample views
 disagree: if the `NEIGHBOURS` nearest of them all see the same side of its face as this
 view and agree on whether the point sees them, the point takes that answer without a
-ray (``rays="adaptive"``; ``rays="all"`` casts every ray). Visibility changes where an
+ray (``rays="adaptive"``; ``rays="all"`` casts every ray). Eyes that graze a face (within
+the band the grazing fill reads) always cast. Visibility changes where an
 occluder's silhouette crosses the point's sky; a level's neighbours are spread at most its
 spacing apart, so only occluders narrower than that spacing on the point's sky can be
 missed (measured: `bench/soft_accuracy.py`, and the fraction of wrong entries against
@@ -15,9 +16,9 @@ casting every ray: tests/test_masks.py).
 
 Memory. Nothing of size (views x faces) is held but the masks themselves (uint8, in the
 model's internal face order): the points' bits (1 bit per point and view), a few rays per
-thread and per-face rows. The unmeasured entries are filled (the rule of
-`_occlusion`'s docstring, `_mask_kernels.grazing_fill`, recomputing n . (E - c) rather than storing
-it) in place.
+thread and per-face rows. The unmeasured entries are filled in place (the rule of
+`_occlusion`'s docstring, `_mask_kernels.grazing_fill`, recomputing n . (E - c) rather
+than storing it).
 """
 
 from __future__ import annotations
@@ -29,7 +30,6 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 from jaxtyping import Float, Int, UInt8
 
-from .._geometry._mesh import Mesh
 from . import _mask_kernels as kern
 from ._occlusion import LEVELS, OFFSET, sample_points
 
@@ -51,8 +51,6 @@ def coarse_min(points: int) -> int:
 
 
 RAYS = ("adaptive", "all")
-# eyes within GRAZING * reach of a face's silhouette always cast (see `plan_rays`)
-GRAZING = 1.0
 
 
 @dataclasses.dataclass
@@ -96,7 +94,6 @@ class _Builder:
 
     scene: object
     points: Float[np.ndarray, "points 3"]
-    owner: Int[np.ndarray, " points"]
     starts: Int[np.ndarray, " faces_plus_1"]
     nx: Float[np.ndarray, " faces"]  # the face normals' components
     ny: Float[np.ndarray, " faces"]
@@ -122,21 +119,22 @@ class _Builder:
             hits = self.scene.run(out[2][:n], out[3][:n], dists=out[4][:n], query="OCCLUDED")
             kern.record_rays(np.asarray(hits), out[1], n, self.bits[j])
         kern.face_levels(
-            self.bits[j], self.starts, eye, self.nx, self.ny, self.nz, self.nc, self.pos,
-            LEVELS, self.front[j], self.back[j],
-        )  # fmt: skip
+            self.bits[j], self.starts, out[5], self.pos, LEVELS, self.front[j], self.back[j]
+        )
         return n, pairs
 
     def _buffers(self) -> tuple[np.ndarray, ...]:
-        """This thread's ray buffers (cast indices, origins, directions, lengths)."""
+        """This thread's buffers: the rays (cast indices, origins, directions, lengths) and
+        the faces' n . (E - c)."""
         held = getattr(self.local, "buffers", None)
         if held is None:
-            p = len(self.owner)
+            p = len(self.points)
             held = self.local.buffers = (
                 np.empty(p, np.int64),
                 np.empty((p, 3), np.float32),
                 np.empty((p, 3), np.float32),
                 np.empty(p, np.float32),
+                np.empty(len(self.nc), np.float64),
             )
         return held
 
@@ -168,7 +166,7 @@ class MaskBuild:
 
     def cast(self, lo: int, hi: int, reach: float) -> None:
         """Decide rows ``lo:hi`` (one level: rows before ``lo`` are decided); eyes within
-        ``GRAZING * reach`` of a face's silhouette always cast."""
+        ``reach`` of a face's silhouette always cast."""
         known = lo if self.rays == "adaptive" else 0
         k = min(NEIGHBOURS, known)
         dirs, eyes = self.dirs, self.eyes
@@ -180,7 +178,7 @@ class MaskBuild:
 
         def one(j: int) -> tuple[int, int]:
             rows = near[j - lo]
-            return self.builder.view(j, eyes[j], eyes[rows], rows, GRAZING * reach)
+            return self.builder.view(j, eyes[j], eyes[rows], rows, reach)
 
         for n, pairs in self.pool.map(one, range(lo, hi)):
             self.stats.rays += n
@@ -193,28 +191,6 @@ class MaskBuild:
         front, back = b.front[:n], b.back[:n]
         _fill(b, self.eyes[:n], front, back, reach, self.pool, self.threads)
         return front, back
-
-
-def build_masks(
-    mesh: Mesh,
-    eyes: Float[np.ndarray, "views 3"],
-    order: Int[np.ndarray, " faces"],
-    closed: bool,
-    count: int,
-    seed: int,
-    reach: float,
-    threads: int = 2,
-    rays: str = "adaptive",
-) -> tuple[UInt8[np.ndarray, "views faces"], UInt8[np.ndarray, "views faces_or_0"], MaskStats]:
-    """Front and back masks (columns in the internal ``order``; (views, 0) back masks for
-    a ``closed`` mesh), filled, from ``count`` surface points seen from the sample eyes
-    ``eyes`` (normalised frame; rows in their order), and what it cost."""
-    with MaskBuild(mesh, eyes, order, closed, count, seed, threads, rays) as build:
-        for lo, hi in levels(len(eyes)):
-            build.cast(lo, hi, reach)
-        front, back = build.masks(len(eyes), reach)
-        rows = np.argsort(build.seq)
-        return front[rows], back[rows], build.stats
 
 
 ALIGN = 64  # bytes: XLA on CPU takes such a numpy buffer without copying it
@@ -241,7 +217,6 @@ def _builder(mesh, eyes, order, closed, count, seed, scene) -> _Builder:
     return _Builder(
         scene=scene,
         points=np.ascontiguousarray(pts, np.float64),
-        owner=owner.astype(np.int64),
         starts=np.concatenate([[0], np.cumsum(np.bincount(owner, minlength=faces))]),
         nx=np.ascontiguousarray(normals[:, 0]),
         ny=np.ascontiguousarray(normals[:, 1]),

@@ -10,7 +10,7 @@ the k sample directions nearest to the eye's direction u with weights
 
 which fall to 0 as a sample leaves the k-neighbourhood (continuous in u), and
 vis_i = sum_j w_j m_ij / sum_j w_j, from the mask of the side of face i that the eye
-sees (`_masks.build_masks` fills the entries a side could not be measured from).
+sees (`_masks.MaskBuild.masks` fills the entries a side could not be measured from).
 
 Build once on the host (`SoftModel.build`), then query with cheap jitted calls. The model
 is an `equinox.Module`: pass it as an argument to jitted functions (as `sweep` does) rather

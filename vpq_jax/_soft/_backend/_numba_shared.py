@@ -36,26 +36,22 @@ TINY = f32(1e-30)  # floor of a before its log (the log of 0 would be -inf)
 JIT = dict(fastmath=True, error_model="numpy", cache=True, nogil=True)
 
 
-@intrinsic
-def float_bits(typingctx, x):
-    """The bits of float32 ``x`` as an int32 (a bitcast: vectorises inside loops)."""
-    sig = types.int32(types.float32)
+def _bitcast(source, target, doc: str):
+    """A numba intrinsic reinterpreting a ``source`` value's bits as ``target`` (a bitcast:
+    it vectorises inside loops)."""
 
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], context.get_value_type(types.int32))
+    def cast(typingctx, x):
+        def codegen(context, builder, signature, args):
+            return builder.bitcast(args[0], context.get_value_type(target))
 
-    return sig, codegen
+        return target(source), codegen
+
+    cast.__doc__ = doc
+    return intrinsic(cast)
 
 
-@intrinsic
-def bits_float(typingctx, b):
-    """The float32 whose bits are int32 ``b`` (the inverse of `float_bits`)."""
-    sig = types.float32(types.int32)
-
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], context.get_value_type(types.float32))
-
-    return sig, codegen
+float_bits = _bitcast(types.float32, types.int32, "The bits of float32 ``x`` as an int32.")
+bits_float = _bitcast(types.int32, types.float32, "The float32 whose bits are int32 ``x``.")
 
 
 @nb.njit(**JIT, inline="always")

@@ -7,7 +7,11 @@ Import from a bench script with ``from _common import ...`` (``python bench/x.py
 
 from __future__ import annotations
 
+import os
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -183,3 +187,30 @@ def _is_number(s: str) -> bool:
     except ValueError:
         return False
     return True
+
+
+VPQ_CODE = "import sys; from vpq_jax._cli import main; sys.exit(main())"
+
+
+def run_vpq(
+    args: Sequence[str], env: dict | None = None, src: Path | None = None
+) -> tuple[float, int]:
+    """(wall seconds, peak resident bytes) of ``vpq ARGS`` in a fresh process, with the
+    checkout ``src`` first on its path if given. It runs outside any checkout (the current
+    directory comes first on a ``-c`` path and would shadow ``src``); a failure ends the
+    bench with the command's error output."""
+    env = dict(os.environ if env is None else env)
+    if src is not None:
+        env["PYTHONPATH"] = str(src)
+    with tempfile.TemporaryFile() as err:
+        t0 = time.perf_counter()
+        proc = subprocess.Popen(
+            [sys.executable, "-c", VPQ_CODE, *args], env=env, stdout=subprocess.DEVNULL,
+            stderr=err, cwd=tempfile.gettempdir(),
+        )  # fmt: skip
+        _, status, usage = os.wait4(proc.pid, 0)
+        wall = time.perf_counter() - t0
+        if os.waitstatus_to_exitcode(status) != 0:
+            err.seek(0)
+            raise SystemExit(f"vpq {' '.join(args)} failed:\n{err.read().decode()}")
+    return wall, usage.ru_maxrss * 1024

@@ -24,7 +24,6 @@ import argparse
 import json
 import os
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -32,30 +31,15 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import SHARED_MESHES, markdown_table  # noqa: E402
+from _common import SHARED_MESHES, markdown_table, run_vpq  # noqa: E402
 
 STAGES = ("load", "build", "starts", "optimise", "rescore", "pictures")
 TARGET_RATIO, TARGET_SECONDS = 0.25, 9.0  # of the sphere sweep's wall time; seconds
 BUILD_TARGETS = (2.0, 0.3)  # seconds: MESH (lucy), SMALL (< 1000 faces)
 
 
-def vpq(args: list[str], env: dict, src: Path | None = None) -> float:
-    """Wall seconds of ``vpq ARGS`` in a fresh process (``src`` first on the path)."""
-    env = dict(env, PYTHONPATH=str(src)) if src else env
-    code = "import sys; from vpq_jax._cli import main; sys.exit(main())"
-    t0 = time.perf_counter()
-    # run outside any checkout: the current directory comes first on a ``-c`` path
-    res = subprocess.run(
-        [sys.executable, "-c", code, *args], env=env, capture_output=True, cwd=tempfile.gettempdir()
-    )
-    seconds = time.perf_counter() - t0
-    if res.returncode != 0:
-        raise SystemExit(f"cold bench: vpq {' '.join(args)} failed:\n{res.stderr.decode()}")
-    return seconds
-
-
 def best_view_round(mesh: Path, env: dict, out: Path, src: Path | None = None) -> dict:
-    wall = vpq(["best-view", str(mesh), "--quiet", "--out", str(out)], env, src)
+    wall, _ = run_vpq(["best-view", str(mesh), "--quiet", "--out", str(out)], env, src)
     timings = json.loads((out / "result.json").read_text())["timings"]
     row = {k: float(timings.get(k, float("nan"))) for k in STAGES}
     row["start-up"] = wall - sum(v for v in row.values() if v == v)
@@ -100,7 +84,7 @@ def main() -> None:
             if a.baseline_src:
                 base.append(best_view_round(a.mesh, env, tmp / f"base{r}", a.baseline_src))
             sphere_args = ["sphere", str(a.mesh), "--views", "642", "--resolution", "512"]
-            sphere.append(vpq([*sphere_args, "--quiet", "--out", str(tmp / f"sp{r}")], env))
+            sphere.append(run_vpq([*sphere_args, "--quiet", "--out", str(tmp / f"sp{r}")], env)[0])
     report(a, rows, base, sphere)
 
 

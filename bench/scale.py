@@ -15,16 +15,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import markdown_table  # noqa: E402
+from _common import markdown_table, run_vpq  # noqa: E402
 
 BUDGET_BASE, BUDGET_PER_FACE = 0.5e9, 1e3  # bytes
 
@@ -40,22 +37,9 @@ def icosphere(subdivisions: int, work: Path) -> Path:
 
 def run(mesh: Path, out: Path, src: Path | None) -> dict:
     """Wall seconds, peak RSS bytes and stage timings of one fresh ``vpq best-view``."""
-    env = dict(os.environ, PYTHONPATH=str(src)) if src else dict(os.environ)
-    code = "import sys; from vpq_jax._cli import main; sys.exit(main())"
-    argv = [sys.executable, "-c", code, "best-view", str(mesh), "--quiet", "--out", str(out)]
-    t0 = time.perf_counter()
-    # run outside any checkout: the current directory comes first on a ``-c`` path
-    proc = subprocess.Popen(
-        argv, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, cwd=tempfile.gettempdir()
-    )
-    _, status, usage = os.wait4(proc.pid, 0)
-    wall = time.perf_counter() - t0
-    err = proc.stderr.read().decode()
-    proc.returncode = os.waitstatus_to_exitcode(status)
-    if proc.returncode != 0:
-        raise SystemExit(f"scale bench: {' '.join(argv[3:])} failed:\n{err}")
+    wall, rss = run_vpq(["best-view", str(mesh), "--quiet", "--out", str(out)], src=src)
     record = json.loads((out / "result.json").read_text())
-    return {"wall": wall, "rss": usage.ru_maxrss * 1024, "timings": record["timings"]}
+    return {"wall": wall, "rss": rss, "timings": record["timings"]}
 
 
 def main() -> None:

@@ -10,13 +10,16 @@ import trimesh
 import vpq_jax as vq
 from vpq_jax._soft import _masks
 from vpq_jax._soft._model import sample_directions
-from vpq_jax._soft._occlusion import LEVELS, MaskBuilder, is_closed, sample_points
+from vpq_jax._soft._occlusion import LEVELS, MaskBuilder, is_closed
 
 
 def _build(mesh, eyes, order, closed, count, seed, reach, threads, rays):
     """Front and back masks of ``eyes`` in their order, filled, and what they cost (every
-    level of `_masks.MaskBuild`, as `SoftModel.build` runs it without ``min_samples``)."""
-    with _masks.MaskBuild(mesh, eyes, order, closed, count, seed, threads, rays) as build:
+    level of `_masks.MaskBuild`, as `SoftModel.build` runs it without ``min_samples``; the
+    small faces sampled at their corners, as the search model does)."""
+    with _masks.MaskBuild(
+        mesh, eyes, order, closed, count, seed, threads, rays, corners=True
+    ) as build:
         for lo, hi in _masks.levels(len(eyes)):
             build.cast(lo, hi, reach)
         front, back = build.masks(len(eyes), reach)
@@ -41,9 +44,11 @@ def _scene() -> vq.Mesh:
 
 def _reference(mesh, eyes, order, closed, count, reach):
     """The masks by the rule of `_occlusion`'s docstring, from `MaskBuilder.visible_fraction`
-    per eye and numpy (an independent computation of the same definition)."""
-    pts, owner = sample_points(mesh, count, 0)
-    builder = MaskBuilder(mesh, pts, owner, closed)
+    per eye and numpy (an independent computation of the same definition), with each
+    face's points of `_masks.mask_points` as its own copies."""
+    pts, _, starts, cols = _masks.mask_points(mesh, count, 0)
+    owner = np.repeat(np.arange(mesh.num_faces), np.diff(starts))
+    builder = MaskBuilder(mesh, pts[cols], owner, closed)
     rows = [builder.visible_fraction(e) for e in eyes]
     vis = np.rint(np.stack([r[0] for r in rows]) * LEVELS).astype(np.uint8)[:, order]
     facing = np.stack([r[1] for r in rows])[:, order]
@@ -61,23 +66,62 @@ def _reference(mesh, eyes, order, closed, count, reach):
     return out
 
 
-@pytest.mark.parametrize("closed_mesh", [True, False], ids=["closed", "open"])
-def test_every_ray_gives_the_reference_masks(closed_mesh: bool) -> None:
+@pytest.mark.parametrize(
+    "closed_mesh, count",
+    [(True, 4096), (True, 512), (False, 4096)],
+    ids=["closed", "closed-corners", "open-mixed"],
+)
+def test_every_ray_gives_the_reference_masks(closed_mesh: bool, count: int) -> None:
+    """The torus's 2048 faces have 2 points each at 4096 and are sampled at their corners
+    at 512; the scene's ball at its corners, its boxes, wall and floor at their own
+    points."""
     tm = trimesh.creation.torus(1.0, 0.4) if closed_mesh else None
     mesh = vq.load_mesh(tm) if closed_mesh else _scene()
     closed = is_closed(mesh)
     assert closed == closed_mesh
+    pts, _, starts, cols = _masks.mask_points(mesh, count, 0)
+    shared = len(np.unique(cols)) < len(cols)  # some faces share corner points
+    assert shared == (count == 512 or not closed_mesh)
     eyes = 3.0 * sample_directions(200)
     order = np.random.default_rng(1).permutation(mesh.num_faces)
     reach = 0.4
-    front, back, stats = _build(mesh, eyes, order, closed, 4096, 0, reach, 2, "all")
-    ref = _reference(mesh, eyes, order, closed, 4096, reach)
+    front, back, stats = _build(mesh, eyes, order, closed, count, 0, reach, 2, "all")
+    ref = _reference(mesh, eyes, order, closed, count, reach)
     np.testing.assert_array_equal(front, ref[0])
     if closed:
         assert back.shape == (len(eyes), 0)
     else:
         np.testing.assert_array_equal(back, ref[1])
     assert stats.rays == stats.pairs > 0
+
+
+def test_rays_cast_in_chunks_give_the_same_masks(monkeypatch) -> None:
+    """A chunk of 97 rays (a view of the scene needs hundreds) against one chunk a view:
+    the same masks and rays, bit for bit."""
+    mesh = _scene()
+    eyes = 3.0 * sample_directions(100)
+    args = (mesh, eyes, np.arange(mesh.num_faces), False, 4096, 0, 0.4, 2, "adaptive")
+    whole = _build(*args)
+    monkeypatch.setattr(_masks, "RAY_CHUNK", 97)
+    chunked = _build(*args)
+    np.testing.assert_array_equal(whole[0], chunked[0])
+    np.testing.assert_array_equal(whole[1], chunked[1])
+    assert whole[2] == chunked[2]
+
+
+def test_fine_faces_are_sampled_at_a_cover_of_their_corners() -> None:
+    """A fine sphere (5120 faces, 2562 vertices) at a density of 1024 points: every face
+    has one to three corners among the points, which are vertices, and there are about a
+    third as many as vertices (each covers up to six faces)."""
+    mesh = vq.load_mesh(trimesh.creation.icosphere(4))
+    pts, _, starts, cols = _masks.mask_points(mesh, 1024, 0)
+    lens = np.diff(starts)
+    assert lens.min() >= 1 and lens.max() <= 3
+    assert 5120 / 6 <= len(pts) < 0.5 * 2562, len(pts)
+    corners = mesh.local(mesh.vertices[mesh.faces])  # (faces, 3, 3)
+    owner = np.repeat(np.arange(mesh.num_faces), lens)
+    gap = np.linalg.norm(corners[owner] - pts[cols][:, None, :], axis=2).min(axis=1)
+    assert gap.max() < 1e-12  # each face's points are corners of that face
 
 
 @pytest.mark.parametrize("closed_mesh", [True, False], ids=["closed", "open"])
@@ -150,3 +194,52 @@ def test_refining_build_stops_where_the_ranking_settles() -> None:
     np.testing.assert_array_equal(
         np.asarray(full.sample_dirs[:642]), np.asarray(refined.sample_dirs)
     )
+
+
+def _closed_cases() -> dict[str, trimesh.Trimesh]:
+    box = trimesh.creation.box()
+    move = trimesh.transformations.translation_matrix
+    flipped = box.copy()
+    flipped.invert()
+    one_flip = box.copy()
+    f = one_flip.faces.copy()
+    f[0] = f[0, ::-1]
+    doubled = trimesh.Trimesh(box.vertices, np.concatenate([box.faces, box.faces[:1]]))
+    soup = trimesh.Trimesh(box.triangles.reshape(-1, 3), np.arange(36).reshape(-1, 3))
+    return {
+        "box": box,
+        "torus": trimesh.creation.torus(1.0, 0.4),
+        "two boxes": trimesh.util.concatenate([box, box.copy().apply_transform(move((3, 0, 0)))]),
+        "box of separate triangles": soup,  # closed once coincident vertices merge
+        "open box": trimesh.Trimesh(box.vertices, box.faces[1:]),
+        "inside out": flipped,
+        "one face flipped": trimesh.Trimesh(box.vertices, f),
+        "a face twice": doubled,
+    }
+
+
+@pytest.mark.parametrize("name", list(_closed_cases()))
+def test_is_closed_agrees_with_trimesh(name: str) -> None:
+    """`is_closed` against trimesh's own watertight, winding and volume tests (an
+    independent implementation) on closed and broken surfaces."""
+    tm = _closed_cases()[name]
+    merged = trimesh.Trimesh(tm.vertices, tm.faces, process=True)
+    expect = bool(merged.is_watertight and merged.is_winding_consistent and merged.volume > 0)
+    assert expect == (name in ("box", "torus", "two boxes", "box of separate triangles"))
+    assert is_closed(vq.load_mesh(tm)) == expect
+
+
+def test_top_regret_is_the_other_models_loss_at_ones_best() -> None:
+    from vpq_jax._soft._model import converged, top_regret
+
+    a = np.array([0.0, 1.0, 2.0, 3.0, 4.0])
+    b = np.array([0.0, 1.0, 2.0, 4.0, 3.9])  # the top two swapped, by 0.1 of 4
+    assert top_regret(a, b, maximise=True) == pytest.approx(0.1 / 4.0)
+    assert top_regret(b, a, maximise=True) == pytest.approx(1.0 / 4.0)
+    assert top_regret(a, -a, maximise=False) == pytest.approx(1.0)  # best by a is worst by -a
+    assert top_regret(a, np.ones(5), maximise=True) == 0.0
+    # entropy is maximised: the ranks agree to rho = 0.9, but by a the best of b is a
+    # quarter of the range from a's best
+    assert not converged({"entropy": a}, {"entropy": b}, rho=0.5)
+    assert converged({"entropy": a}, {"entropy": a + 1e-3}, rho=0.99)
+    assert converged({"kl": a}, {"kl": b}, rho=0.5)  # minimised: both best at 0

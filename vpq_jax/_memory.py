@@ -84,9 +84,9 @@ def sphere_points_bytes(n: int) -> int:
 
 # `SoftModel.build` (`_soft._masks.MaskBuild`), which holds nothing of size (views x
 # faces) but the masks: per face and sample view, the front mask (1 B) and, for an open
-# mesh, the back mask (1 B), which the model then takes without a copy; per surface point
-# and sample view, its visibility bit (1/8 B). Per surface point: the points and their
-# faces (32 B) and, per casting thread, the rays of one eye (40 B, and ~50 B more in
+# mesh, the back mask (1 B), which the model then takes without a copy; per point and
+# sample view, its visibility bit (1/8 B). Per point: the points and their faces (32 B);
+# per casting thread, a chunk of at most `RAY_CHUNK` rays (40 B a ray, and ~50 B more in
 # the ray caster's own copy, measured); while the points are
 # sampled, their triangles and barycentric coordinates (`POINT_SAMPLING_BYTES`). Per face:
 # the builder's tables (64 B). Per sample view, its direction and order (48 B).
@@ -95,6 +95,7 @@ POINT_BYTES = 32
 RAY_BYTES = 96
 POINT_SAMPLING_BYTES = 240
 BUILD_FACE_BYTES = 64
+RAY_CHUNK = 1 << 16  # rays a thread of `_soft._masks` casts at once
 
 
 def soft_build_bytes(faces: int, samples: int, points: int, threads: int = 2) -> int:
@@ -104,7 +105,8 @@ def soft_build_bytes(faces: int, samples: int, points: int, threads: int = 2) ->
     casting = (
         MASK_BYTES * m * f
         + m * ((p + 7) // 8)
-        + (POINT_BYTES + max(int(threads), 1) * RAY_BYTES) * p
+        + POINT_BYTES * p
+        + max(int(threads), 1) * RAY_BYTES * min(p, RAY_CHUNK)
         + BUILD_FACE_BYTES * f
     )
     return with_margin(48 * m + max(sampling, casting))

@@ -200,14 +200,14 @@ def _search_samples(mesh: Mesh) -> tuple[int, int]:
 def check_model(mesh: Mesh) -> None:
     """Raise now what `build_model` would raise before it allocates (`SoftModel.check`)."""
     most, first = _search_samples(mesh)
-    SoftModel.check(mesh, samples=most, min_samples=first)
+    SoftModel.check(mesh, samples=most, min_samples=first, corners=True)
 
 
 def build_model(mesh: Mesh, distance: float = DEFAULT_DISTANCE_FACTOR) -> SoftModel:
     """The soft model `best_view` and `select_views` build by default (see
     `SEARCH_MIN_SAMPLES`), with its occlusion masks sampled at ``distance`` radii."""
     most, first = _search_samples(mesh)
-    return SoftModel.build(mesh, samples=most, min_samples=first, distance=distance)
+    return SoftModel.build(mesh, samples=most, min_samples=first, distance=distance, corners=True)
 
 
 def model_for(mesh: Mesh, model: SoftModel | None, distance: float, report: Report) -> SoftModel:

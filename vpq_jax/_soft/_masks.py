@@ -30,7 +30,11 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 from jaxtyping import Float, Int, UInt8
 
+from .._exact._raycast import merge_vertices
+from .._geometry._mesh import Mesh
+from .._memory import RAY_CHUNK
 from . import _mask_kernels as kern
+from ._backend._cull import POSITION_BITS, morton
 from ._occlusion import LEVELS, OFFSET, sample_points
 
 NEIGHBOURS = 3  # decided sample views a point's answer is inferred from (at most 3)
@@ -62,16 +66,9 @@ class MaskStats:
 
 
 def coarse_to_fine(dirs: Float[np.ndarray, "m 3"]) -> Int[np.ndarray, " m"]:
-    """Greedy farthest-point order of unit vectors ``dirs``, from ``dirs[0]``."""
-    m = len(dirs)
-    order = np.empty(m, np.int64)
-    order[0] = 0
-    near = dirs @ dirs[0]  # cosine to the nearest chosen direction
-    for i in range(1, m):
-        j = int(np.argmin(near))
-        order[i] = j
-        np.maximum(near, dirs @ dirs[j], out=near)
-    return order
+    """Greedy farthest-point order of unit vectors ``dirs``, from ``dirs[0]``
+    (`_mask_kernels.farthest_order`)."""
+    return kern.farthest_order(np.ascontiguousarray(dirs, np.float64))
 
 
 def levels(m: int, base: int | None = None, first: int = COARSE_MIN) -> list[tuple[int, int]]:
@@ -94,12 +91,13 @@ class _Builder:
 
     scene: object
     points: Float[np.ndarray, "points 3"]
-    starts: Int[np.ndarray, " faces_plus_1"]
-    nx: Float[np.ndarray, " faces"]  # the face normals' components
+    planes: Float[np.ndarray, "4 points"]  # the surface at each point: n, n . p
+    starts: Int[np.ndarray, " faces_plus_1"]  # face f's points: cols[starts[f]:starts[f+1]]
+    cols: Int[np.ndarray, " entries"]
+    nx: Float[np.ndarray, " faces"]  # the face normals' components (internal order)
     ny: Float[np.ndarray, " faces"]
     nz: Float[np.ndarray, " faces"]
-    nc: Float[np.ndarray, " faces"]
-    pos: Int[np.ndarray, " faces"]
+    nc: Float[np.ndarray, " faces"]  # n . c
     closed: bool
     bits: UInt8[np.ndarray, "views bytes"]
     front: UInt8[np.ndarray, "views faces"]
@@ -110,30 +108,38 @@ class _Builder:
         self, j: int, eye: np.ndarray, near_eyes: np.ndarray, near_rows: np.ndarray, margin: float
     ) -> tuple[int, int]:
         """Decide row ``j`` of the bits and the masks; returns (rays cast, pairs)."""
-        out = (self.bits[j], *self._buffers())
-        n, pairs = kern.plan_rays(
-            eye, near_eyes, near_rows, self.bits, self.points, self.starts,
-            self.nx, self.ny, self.nz, self.nc, self.closed, margin, OFFSET, out,
+        need, idx, org, dirs, dists, sides = self._buffers()
+        row = self.bits[j]
+        pairs = kern.plan_rays(
+            eye, near_eyes, near_rows, self.bits, self.starts, self.cols,
+            self.nx, self.ny, self.nz, self.nc, self.planes, self.closed, margin, need, row,
+            sides,
         )  # fmt: skip
-        if n:
-            hits = self.scene.run(out[2][:n], out[3][:n], dists=out[4][:n], query="OCCLUDED")
-            kern.record_rays(np.asarray(hits), out[1], n, self.bits[j])
-        kern.face_levels(
-            self.bits[j], self.starts, out[5], self.pos, LEVELS, self.front[j], self.back[j]
-        )
-        return n, pairs
+        rays, cursor = 0, 0
+        while cursor < len(need):  # in chunks of `RAY_CHUNK` rays: bounded buffers
+            n, cursor = kern.emit_rays(
+                eye, self.points, need, cursor, OFFSET, idx, org, dirs, dists
+            )
+            if n:
+                hits = self.scene.run(org[:n], dirs[:n], dists=dists[:n], query="OCCLUDED")
+                kern.record_rays(np.asarray(hits), idx, n, row)
+                rays += n
+        kern.face_levels(row, self.starts, self.cols, sides, LEVELS, self.front[j], self.back[j])
+        return rays, pairs
 
     def _buffers(self) -> tuple[np.ndarray, ...]:
-        """This thread's buffers: the rays (cast indices, origins, directions, lengths) and
-        the faces' n . (E - c)."""
+        """This thread's buffers: the points' marks, a chunk of rays (point indices,
+        origins, directions, lengths) and the faces' n . (E - c)."""
         held = getattr(self.local, "buffers", None)
         if held is None:
             p = len(self.points)
+            r = min(p, RAY_CHUNK)
             held = self.local.buffers = (
-                np.empty(p, np.int64),
-                np.empty((p, 3), np.float32),
-                np.empty((p, 3), np.float32),
-                np.empty(p, np.float32),
+                np.zeros(p, np.uint8),
+                np.empty(r, np.int64),
+                np.empty((r, 3), np.float32),
+                np.empty((r, 3), np.float32),
+                np.empty(r, np.float32),
                 np.empty(len(self.nc), np.float64),
             )
         return held
@@ -145,7 +151,9 @@ class MaskBuild:
     rows are the masks of a model of n sample views. Use as a context manager (it holds
     the casting threads)."""
 
-    def __init__(self, mesh, eyes, order, closed, count, seed, threads=2, rays="adaptive"):
+    def __init__(
+        self, mesh, eyes, order, closed, count, seed, threads=2, rays="adaptive", corners=False
+    ):
         if rays not in RAYS:
             raise ValueError(f"rays must be one of {RAYS}, got {rays!r}")
         from .._exact._view import renderer
@@ -154,7 +162,8 @@ class MaskBuild:
         self.seq = coarse_to_fine(dirs)  # row r holds the sample eye eyes[seq[r]]
         self.eyes = np.ascontiguousarray(eyes[self.seq], np.float64)
         self.dirs = dirs[self.seq]
-        self.builder = _builder(mesh, self.eyes, order, closed, count, seed, renderer(mesh).scene)
+        scene = renderer(mesh).scene
+        self.builder = _builder(mesh, self.eyes, order, closed, count, seed, corners, scene)
         self.rays, self.threads, self.stats = rays, max(1, int(threads)), MaskStats()
         self.pool = ThreadPoolExecutor(self.threads)
 
@@ -207,26 +216,113 @@ def aligned_zeros(shape: tuple[int, int]) -> UInt8[np.ndarray, "rows cols"]:
     return raw[lo : lo + n].reshape(shape)
 
 
-def _builder(mesh, eyes, order, closed, count, seed, scene) -> _Builder:
-    pts, owner = sample_points(mesh, count, seed)
-    normals = np.ascontiguousarray(mesh.face_normals, np.float64)
-    centroids = mesh.local(mesh.centroids)
-    faces, views = mesh.num_faces, len(eyes)
-    pos = np.empty(faces, np.int64)
-    pos[order] = np.arange(faces)
+def mask_points(
+    mesh: Mesh, count: int, seed: int = 0, corners: bool = True
+) -> tuple[
+    Float[np.ndarray, "points 3"],
+    Float[np.ndarray, "4 points"],
+    Int[np.ndarray, " faces_plus_1"],
+    Int[np.ndarray, " n"],
+]:
+    """The points whose rays decide the masks (normalised frame), the surface's plane at
+    each (rows n_x, n_y, n_z, n . p; `_mask_kernels.plan_rays`) and, per face, which of
+    them it averages (CSR: face f's are ``cols[starts[f]:starts[f + 1]]``, mesh order).
+
+    ``count`` area-weighted points set the density: a face whose share of them is at
+    least one gets its own surface points (`sample_points`); a smaller face is sampled
+    (with ``corners``; else it gets one surface point too, as `sample_points` gives)
+    at those of its corners (vertices merged by position) that belong to a cover of the
+    small faces (`_mask_kernels.cover_corners`: each such face has one corner or more in
+    it, shared with its neighbours). On a fine mesh that is about a sixth of the faces'
+    count in points. If the cover had more vertices than the small faces (a soup of
+    separate triangles), they get one surface point each instead. Degenerate faces get
+    none."""
+    valid = ~mesh.degenerate
+    small = valid & (mesh.area_fractions * count < 1.0) & corners
+    cover = np.zeros(0, np.int64)
+    if small.any():
+        corner, verts = merge_vertices(mesh)
+        faces = np.flatnonzero(small)
+        faces = faces[np.argsort(morton(mesh.local(mesh.centroids[faces]), POSITION_BITS))]
+        ends = corner[faces].reshape(-1)  # vertex -> its small faces, as CSR
+        by_vertex = np.argsort(ends, kind="stable")
+        first = np.concatenate([[0], np.cumsum(np.bincount(ends, minlength=len(verts)))])
+        chosen = kern.cover_corners(corner, faces, first, faces[by_vertex // 3])
+        cover = np.flatnonzero(chosen)
+        if len(cover) > len(faces):
+            small[:], cover = False, cover[:0]
+    own = valid & ~small
+    if small.any():
+        pts, owner = sample_points(mesh, _own_count(mesh, count, own), seed, faces=own)
+    else:
+        pts, owner = sample_points(mesh, count, seed)
+    lens = np.bincount(owner, minlength=mesh.num_faces)
+    if len(cover):
+        picked = chosen[corner[small]]  # (small faces, 3): which corners are in the cover
+        lens[small] = picked.sum(axis=1)
+    starts = np.concatenate([[0], np.cumsum(lens)])
+    cols = np.empty(starts[-1], np.int64)
+    at_own = np.repeat(own, lens)
+    cols[at_own] = np.arange(len(pts))
+    normals = mesh.face_normals[owner]
+    if len(cover):
+        cols[~at_own] = len(pts) + np.searchsorted(cover, corner[small][picked])
+        pts = np.concatenate([pts, verts[cover]])
+        normals = np.concatenate([normals, _corner_normals(mesh, corner, small, cover)])
+    planes = np.concatenate([normals, np.einsum("ij,ij->i", normals, pts)[:, None]], axis=1)
+    # in Morton order: consecutive rays start close and meet the same geometry (lucy's
+    # build: 10 % faster than in the mesh's vertex order)
+    seq = np.argsort(morton(pts, POSITION_BITS), kind="stable")
+    rank = np.empty_like(seq)
+    rank[seq] = np.arange(len(seq))
+    return (
+        np.ascontiguousarray(pts[seq], np.float64),
+        np.ascontiguousarray(planes[seq].T, np.float64),
+        starts,
+        rank[cols],
+    )
+
+
+def _corner_normals(mesh: Mesh, corner, small, cover) -> Float[np.ndarray, "cover 3"]:
+    """The unit area-weighted mean normal of the small faces at each vertex of ``cover``
+    (NaN where they cancel)."""
+    weighted = mesh.face_normals[small] * mesh.face_areas[small, None]
+    total = np.zeros((int(corner.max()) + 1, 3))
+    for j in range(3):
+        np.add.at(total, corner[small, j], weighted)
+    n = total[cover]
+    norm = np.linalg.norm(n, axis=1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(norm > 0, n / norm, np.nan)
+
+
+def _own_count(mesh: Mesh, count: int, own: np.ndarray) -> int:
+    """The share of ``count`` area-weighted points that falls on the faces ``own``."""
+    return int(np.rint(count * mesh.area_fractions[own].sum()))
+
+
+def _builder(mesh, eyes, order, closed, count, seed, corners, scene) -> _Builder:
+    pts, planes, starts, cols = mask_points(mesh, count, seed, corners)
+    lens = np.diff(starts)[order]  # the CSR in the model's internal face order
+    inner = np.concatenate([[0], np.cumsum(lens)])
+    take = np.repeat(starts[order] - inner[:-1], lens) + np.arange(inner[-1])
+    normals = np.ascontiguousarray(mesh.face_normals[order], np.float64)
+    centroids = mesh.local(mesh.centroids[order])
+    views = len(eyes)
     return _Builder(
         scene=scene,
-        points=np.ascontiguousarray(pts, np.float64),
-        starts=np.concatenate([[0], np.cumsum(np.bincount(owner, minlength=faces))]),
+        points=pts,
+        planes=planes,
+        starts=inner,
+        cols=np.ascontiguousarray(cols[take], np.int32 if len(pts) < 2**31 else np.int64),
         nx=np.ascontiguousarray(normals[:, 0]),
         ny=np.ascontiguousarray(normals[:, 1]),
         nz=np.ascontiguousarray(normals[:, 2]),
         nc=np.einsum("ij,ij->i", normals, centroids),
-        pos=pos,
         closed=closed,
-        bits=np.zeros((views, (len(owner) + 7) // 8), np.uint8),
-        front=aligned_zeros((views, faces)),
-        back=aligned_zeros((views, 0 if closed else faces)),
+        bits=np.zeros((views, (len(pts) + 7) // 8), np.uint8),
+        front=aligned_zeros((views, len(order))),
+        back=aligned_zeros((views, 0 if closed else len(order))),
     )
 
 
@@ -238,7 +334,7 @@ def _fill(b: _Builder, eyes, front, back, reach: float, pool, threads: int) -> N
         if masks.shape[1] == 0:
             continue
         fill = np.empty(len(b.nc), np.uint8)
-        tables = (eyes, b.nx, b.ny, b.nz, b.nc, b.pos, sign)
+        tables = (eyes, b.nx, b.ny, b.nz, b.nc, sign)
         jobs = [(*tables, reach, masks, lo, hi, fill) for lo, hi in _chunks(len(b.nc), parts)]
         list(pool.map(lambda a: kern.grazing_fill(*a), jobs))
         jobs = [(*tables, fill, masks, lo, hi) for lo, hi in _chunks(len(eyes), parts)]

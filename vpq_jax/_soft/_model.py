@@ -37,7 +37,7 @@ from .._compat import renamed
 from .._geometry._mesh import Mesh, check_frame
 from .._geometry._viewpoints import DEFAULT_DISTANCE_FACTOR, sphere_points
 from .._measures._formulas import plogq, safe_normalise
-from .._measures._registry import SOFT_MEASURES, SOLID_ANGLE_MEASURES
+from .._measures._registry import MAXIMISE, SOFT_MEASURES, SOLID_ANGLE_MEASURES
 from .._memory import require_soft_build
 from ._backend import _choose, _host, _jax
 from ._backend._choose import SWEEP_BACKENDS as SWEEP_BACKENDS
@@ -48,7 +48,7 @@ from ._occlusion import LEVELS, MaskBuilder, is_closed, sample_points
 from ._solid_angle import FaceTable, facing_back, signed_solid_angles, smooth_abs, split_faces
 
 DEFAULT_POINTS = 8192
-RAY_BUDGET = 130_000_000  # default samples x points
+RAY_BUDGET = 130_000_000  # default samples x max(faces, points)
 
 
 class SoftModel(eqx.Module):
@@ -91,6 +91,7 @@ class SoftModel(eqx.Module):
         threads: int = 2,
         rays: str = "adaptive",
         min_samples: int | None = None,
+        corners: bool = False,
     ) -> tuple[int, int]:
         """Check `build`'s arguments, that ``dtype`` can hold the mesh's frame and that the
         build fits in memory, before anything is allocated (`build` calls it; the CLI calls
@@ -108,10 +109,12 @@ class SoftModel(eqx.Module):
         ):
             raise ValueError(f"min_samples must be an integer > k = {k}, got {min_samples!r}")
         check_frame(mesh, dtype, "the soft model")
-        count = _point_count(mesh, points)
+        count = _point_count(mesh, points, corners)
         if samples is None:
-            samples = int(np.clip(RAY_BUDGET // count, 642, 2562))
-        require_soft_build(mesh.num_faces, int(samples), count, threads)
+            samples = int(np.clip(RAY_BUDGET // max(count, mesh.num_faces), 642, 2562))
+        # at most count + F points: own points of the faces with a share of one or more
+        # (at most count and one per such face), corners of the others (at most one each)
+        require_soft_build(mesh.num_faces, int(samples), count + mesh.num_faces, threads)
         return int(samples), count
 
     @staticmethod
@@ -132,16 +135,19 @@ class SoftModel(eqx.Module):
         threads: int = 2,
         rays: str = "adaptive",
         min_samples: int | None = None,
+        corners: bool = False,
     ) -> SoftModel:
         """Precompute the model for ``mesh``.
 
         Args:
             samples: M, number of sample viewpoints (Fibonacci directions) with masks.
-                Default: as many as `RAY_BUDGET` occlusion rays allow (points x M), between
-                642 and 2562 (1300 for lucy, 100k faces). Accuracy, build time and mask
+                Default: as many as `RAY_BUDGET` allows, as M x max(faces, ``points``),
+                between 642 and 2562 (1300 for lucy, 100k faces). Accuracy, build time and mask
                 memory (M x F bytes per face side) grow with M.
-            points: surface sample points for the masks (default max(F, 8192)); at least
-                one per non-degenerate face, the rest area-weighted.
+            points: surface sample points for the masks (default max(F, 8192)): at
+                least one per non-degenerate face, the rest area-weighted. With
+                ``corners``, the density of the points as a count of area-weighted
+                points (default 8192).
             k: sample directions interpolated per eye (default `_backend._layout.K` = 6,
                 the number the host backend's kernels interpolate).
             kappa: von Mises-Fisher concentration; default 2 / s^2 with s the mean
@@ -161,10 +167,17 @@ class SoftModel(eqx.Module):
             min_samples: if given, ``samples`` is the most sample views: the build
                 refines from ``min_samples`` (in doubling prefixes of a coarse-to-fine
                 order) and stops when the model no longer changes (`converged`).
+            corners: sample the faces whose share of ``points`` is below one point at
+                a cover of their corners, shared with their neighbours
+                (`_masks.mask_points`): on a fine mesh a fifth of the rays (lucy: 21.5k
+                points instead of 100k), the same ranking of views (rho and regret to
+                the README's table), but a smoother visibility: lucy's and the bunny's
+                soft KL reads ~2 % below the exact value instead of ~0.5 %. The search
+                model of `best_view`, whose answers are re-scored exactly, uses it.
         """
         samples, count = SoftModel.check(
             mesh, samples=samples, points=points, k=k, width=width, dtype=dtype,
-            threads=threads, rays=rays, min_samples=min_samples,
+            threads=threads, rays=rays, min_samples=min_samples, corners=corners,
         )  # fmt: skip
         exact_idx, point_idx = split_faces(mesh, form)
         order = np.concatenate([exact_idx, point_idx])
@@ -188,7 +201,7 @@ class SoftModel(eqx.Module):
             width=float(width),
             resolution=int(resolution),
         )
-        args = (mesh, order, closed, count, seed, distance, threads, rays)
+        args = (mesh, order, closed, count, seed, distance, threads, rays, corners)
         return _refine(parts, args, int(samples), min_samples, kappa, t0)
 
     def _magnitude(self, omega: Array, inv_scale: Array) -> Array:
@@ -429,17 +442,26 @@ def sample_directions(m: int) -> Float[np.ndarray, "m 3"]:
     return sphere_points(m) @ (rz @ ry @ rx).T
 
 
-def _point_count(mesh: Mesh, points: int | None) -> int:
-    """Surface sample points: ``points``, or by default max(F, `DEFAULT_POINTS`)."""
-    return max(mesh.num_faces, DEFAULT_POINTS) if points is None else int(points)
+def _point_count(mesh: Mesh, points: int | None, corners: bool = False) -> int:
+    """The masks' points: ``points``, or by default max(F, `DEFAULT_POINTS`); with
+    ``corners``, `DEFAULT_POINTS` (lucy: 21.5k points, most of them corners; measured
+    against F / 2, 29k points: the same rho and regret to the fourth digit on lucy,
+    armadillo, the bunny and the chair)."""
+    if points is not None:
+        return int(points)
+    return DEFAULT_POINTS if corners else max(mesh.num_faces, DEFAULT_POINTS)
 
 
 # `_refine` stops where a model of n sample views ranks the n / 2 sample eyes it added as
-# the model without them does, to this rank correlation (for each solid-angle measure).
-# Over the eight meshes of bench/soft_accuracy.py this stopped at 642 views on lucy, the
-# bunny, the chair, the mug and the truck, 1284 on armadillo and the knot, 2562 on the
-# TestScene; each then had rho >= 0.99 against the converged exact values (the README).
+# the model without them does, to this rank correlation, and each model's best of those
+# eyes is within this fraction of the range of the other's best (for each solid-angle
+# measure). Over the eight meshes of bench/soft_accuracy.py this stopped at 642 views on
+# lucy, the bunny, the chair, the mug and the truck, 1284 on armadillo, 2562 on the knot
+# and the TestScene; each then had rho >= 0.99 against the converged exact values (the
+# README). Without the second rule the knot stopped at 1284, where its best sample view's
+# exact KL regret was 0.8 % or 2.05 % of the range by the points' seed (0-3).
 CONVERGE_RHO = 0.99
+CONVERGE_REGRET = 0.01
 
 
 def _reach(distance: float, samples: int) -> float:
@@ -453,11 +475,12 @@ def _refine(parts: dict, args: tuple, samples: int, min_samples, kappa, t0) -> S
     """The model of ``samples`` sample views; or, with ``min_samples``, of the first prefix
     of n >= ``min_samples`` rows (coarse to fine, `_masks.levels`) whose model agrees with
     that of n / 2 rows at the n / 2 sample eyes between (`converged`), up to ``samples``."""
-    mesh, order, closed, count, seed, distance, threads, rays = args
+    mesh, order, closed, count, seed, distance, threads, rays, corners = args
     dirs = sample_directions(samples)
-    with MaskBuild(mesh, distance * dirs, order, closed, count, seed, threads, rays) as mb:
+    eyes = distance * dirs
+    with MaskBuild(mesh, eyes, order, closed, count, seed, threads, rays, corners) as mb:
         model, before = None, None
-        steps = levels(samples, min_samples, coarse_min(count))
+        steps = levels(samples, min_samples, coarse_min(len(mb.builder.points)))
         for i, (lo, hi) in enumerate(steps):
             # the band of this level's model (a fixed band, the final model's, let coarse
             # levels infer more: 9 % fewer rays on lucy, but a 2.3 % regret on the chair)
@@ -479,10 +502,28 @@ def _world_sweep(model: SoftModel, mb: MaskBuild, lo: int, hi: int) -> dict:
     return jax.tree.map(np.asarray, model.sweep(eyes, names=SOLID_ANGLE_MEASURES))
 
 
-def converged(before: dict, after: dict, rho: float = CONVERGE_RHO) -> bool:
+def converged(
+    before: dict, after: dict, rho: float = CONVERGE_RHO, regret: float = CONVERGE_REGRET
+) -> bool:
     """Whether two models rank the same eyes alike: for each measure, the rank correlation
-    of their values is at least ``rho`` (values constant over the eyes agree)."""
-    return all(rank_correlation(before[name], new) >= rho for name, new in after.items())
+    of their values is at least ``rho`` (values constant over the eyes agree), and the eye
+    each model finds best is within ``regret`` of the range of the other's best, by the
+    other's values."""
+    return all(
+        rank_correlation(before[name], new) >= rho
+        and top_regret(before[name], new, MAXIMISE[name]) <= regret
+        and top_regret(new, before[name], MAXIMISE[name]) <= regret
+        for name, new in after.items()
+    )
+
+
+def top_regret(a: Float[np.ndarray, " n"], b: Float[np.ndarray, " n"], maximise: bool) -> float:
+    """How much worse, by the values ``b``, the eye that is best by ``a`` is than the best
+    by ``b``, as a fraction of ``b``'s range (0 if ``b`` is constant)."""
+    sign = 1.0 if maximise else -1.0
+    a, b = sign * np.asarray(a, np.float64), sign * np.asarray(b, np.float64)
+    span = np.ptp(b)
+    return 0.0 if span == 0 else float((b.max() - b[np.argmax(a)]) / span)
 
 
 def rank_correlation(a: Float[np.ndarray, " n"], b: Float[np.ndarray, " n"]) -> float:

@@ -1,8 +1,9 @@
 """Occlusion masks: which part of each face is visible from each sample viewpoint (host).
 
-Points are sampled on the surface (area-weighted, at least one per non-degenerate face,
-deterministic seed). From every sample eye, each point casts an Embree occlusion ray
-towards the eye; a face's entry is the fraction of its points that see the eye: the
+Each face has points (`_masks.mask_points`: area-weighted surface points on the larger
+faces, deterministic seed; on the small faces of a fine mesh a cover of their corners,
+shared with their neighbours). From every sample eye, each point casts an Embree occlusion
+ray towards the eye; a face's entry is the fraction of its points that see the eye: the
 visibility of the face's side that looks at that eye.
 
 The soft model interpolates a face's visibility over the k sample views nearest to the
@@ -20,13 +21,13 @@ object and never visible: no back rays are cast and there is no back mask (``clo
 
 Storage: uint8 ``round(255 * fraction)``, 1 byte per face per sample view per side.
 `_masks` builds the masks (coarse to fine, with fewer rays, filled in place); this
-module holds the surface points and the rays of one eye.
+module holds the surface points, the closedness test and the rays of one eye
+(`MaskBuilder`, for `exact_visibility`).
 """
 
 from __future__ import annotations
 
 import numpy as np
-import trimesh
 from jaxtyping import Float, Int
 
 from .._geometry._mesh import Mesh
@@ -36,23 +37,43 @@ OFFSET = 1e-4  # ray start offset towards the eye, in bounding-sphere radii
 
 
 def is_closed(mesh: Mesh) -> bool:
-    """Watertight (after merging coincident vertices) with outward, consistent winding.
-    Decided in the bounding-sphere frame: trimesh merges vertices closer than an absolute
-    1e-8, and the volume scales as radius^3."""
-    tm = trimesh.Trimesh(mesh.local(mesh.vertices), mesh.faces, process=True)
-    return bool(tm.is_watertight and tm.is_winding_consistent and tm.volume > 0)
+    """Watertight with outward, consistent winding, after merging coincident vertices:
+    every directed edge of a face (between two distinct merged corners) appears exactly
+    once and its reverse exactly once (each edge joins two faces that wind it oppositely),
+    no face has two equal corners, and the enclosed volume is positive. Vertices are
+    merged as trimesh merges them, rounded to 1e-8 in the bounding-sphere frame (the
+    volume scales as radius^3); trimesh's own test took 11 s on 5.24 M faces."""
+    if mesh.num_faces == 0:
+        return False
+    key = np.round(mesh.local(mesh.vertices) * 1e8).astype(np.int64)
+    _, merged = np.unique(key, axis=0, return_inverse=True)
+    c = merged.reshape(-1)[mesh.faces]
+    a, b = c.reshape(-1), c[:, [1, 2, 0]].reshape(-1)
+    if np.any(a == b):
+        return False
+    n = np.int64(c.max()) + 1
+    out, back = np.sort(a * n + b), np.sort(b * n + a)
+    if np.any(out[1:] == out[:-1]) or not np.array_equal(out, back):
+        return False
+    tri = mesh.local(mesh.triangles)
+    return bool(np.einsum("ij,ij->", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) > 0)
 
 
 def sample_points(
-    mesh: Mesh, count: int, seed: int = 0
+    mesh: Mesh, count: int, seed: int = 0, faces: np.ndarray | None = None
 ) -> tuple[Float[np.ndarray, "points 3"], Int[np.ndarray, " points"]]:
-    """``count`` (at least one per non-degenerate face) area-weighted surface points in the
-    normalised frame, and the face each belongs to (sorted by face)."""
-    valid = ~mesh.degenerate
+    """``count`` (at least one per non-degenerate face of ``faces``, a boolean mask: all
+    faces by default) area-weighted surface points in the normalised frame, and the face
+    each belongs to (sorted by face)."""
+    valid = ~mesh.degenerate if faces is None else ~mesh.degenerate & faces
     extra = max(0, int(count) - int(valid.sum()))
+    frac = mesh.area_fractions
+    if faces is not None:  # the selected faces' share of their own area
+        frac = np.where(valid, frac, 0.0)
+        frac = frac / max(frac.sum(), np.finfo(float).tiny)
     # rounded so that the shares, and how ties among equal faces are broken, do not move
     # with the rounding of the mesh's scale and position
-    share = np.round(mesh.area_fractions * extra, 9)
+    share = np.round(frac * extra, 9)
     per_face = valid.astype(np.int64) + np.floor(share).astype(np.int64)
     # largest remainders get the leftover points (deterministic)
     left = extra - int(np.floor(share).sum())

@@ -198,8 +198,11 @@ def run_vpq(
     """(wall seconds, peak resident bytes) of ``vpq ARGS`` in a fresh process, with the
     checkout ``src`` first on its path if given. It runs outside any checkout (the current
     directory comes first on a ``-c`` path and would shadow ``src``); a failure ends the
-    bench with the command's error output."""
+    bench with the command's error output. Python may write its bytecode cache, as after
+    an installation (a shell with PYTHONDONTWRITEBYTECODE set would otherwise compile an
+    editable checkout's modules afresh in every process: ~0.5 s of a cold best view)."""
     env = dict(os.environ if env is None else env)
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
     if src is not None:
         env["PYTHONPATH"] = str(src)
     with tempfile.TemporaryFile() as err:

@@ -144,10 +144,8 @@ class SoftModel(eqx.Module):
                 Default: as many as `RAY_BUDGET` allows, as M x max(faces, ``points``),
                 between 642 and 2562 (1300 for lucy, 100k faces). Accuracy, build time and mask
                 memory (M x F bytes per face side) grow with M.
-            points: surface sample points for the masks (default max(F, 8192)): at
-                least one per non-degenerate face, the rest area-weighted. With
-                ``corners``, the density of the points as a count of area-weighted
-                points (default 8192).
+            points: surface sample points for the masks (default max(F, 8192)), one per
+                face at least, the rest area-weighted; with ``corners``, a density (8192).
             k: sample directions interpolated per eye (default `_backend._layout.K` = 6,
                 the number the host backend's kernels interpolate).
             kappa: von Mises-Fisher concentration; default 2 / s^2 with s the mean
@@ -167,13 +165,10 @@ class SoftModel(eqx.Module):
             min_samples: if given, ``samples`` is the most sample views: the build
                 refines from ``min_samples`` (in doubling prefixes of a coarse-to-fine
                 order) and stops when the model no longer changes (`converged`).
-            corners: sample the faces whose share of ``points`` is below one point at
-                a cover of their corners, shared with their neighbours
-                (`_masks.mask_points`): on a fine mesh a fifth of the rays (lucy: 21.5k
-                points instead of 100k), the same ranking of views (rho and regret to
-                the README's table), but a smoother visibility: lucy's and the bunny's
-                soft KL reads ~2 % below the exact value instead of ~0.5 %. The search
-                model of `best_view`, whose answers are re-scored exactly, uses it.
+            corners: sample faces below one point's share at a cover of their corners
+                (`_masks.mask_points`; the search model of `best_view` uses it): a
+                third of the rays on lucy, the same ranking of views, but a smoother
+                visibility (the bunny's soft KL 2.5 % below the exact value, not 0.8 %).
         """
         samples, count = SoftModel.check(
             mesh, samples=samples, points=points, k=k, width=width, dtype=dtype,

@@ -243,3 +243,22 @@ def test_top_regret_is_the_other_models_loss_at_ones_best() -> None:
     assert not converged({"entropy": a}, {"entropy": b}, rho=0.5)
     assert converged({"entropy": a}, {"entropy": a + 1e-3}, rho=0.99)
     assert converged({"kl": a}, {"kl": b}, rho=0.5)  # minimised: both best at 0
+
+
+def test_unique_rows_is_numpys_unique_by_rows() -> None:
+    """`unique_rows` against ``np.unique(axis=0, return_inverse=True)`` (the reference it
+    replaces) on rows with many repeats, signed zeros and one column constant."""
+    from vpq_jax._geometry._mesh import unique_rows
+
+    rng = np.random.default_rng(5)
+    a = rng.integers(-3, 4, size=(5000, 3)).astype(np.float64)
+    a[:, 1] *= 0.5
+    a[::7, 2] = -0.0
+    a[:, 0] = np.where(a[:, 0] == 0, 0.0, a[:, 0])
+    want, want_inv = np.unique(a, axis=0, return_inverse=True)
+    got, got_inv = unique_rows(a)
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(got_inv, want_inv.reshape(-1))
+    ints = rng.integers(0, 50, size=(300, 3))
+    np.testing.assert_array_equal(unique_rows(ints)[0], np.unique(ints, axis=0))
+    assert unique_rows(np.zeros((0, 3)))[0].shape == (0, 3)

@@ -42,7 +42,7 @@ from jaxtyping import Float, Int
 
 from .._constants import tol
 from .._geometry._camera import Camera, pixel_offsets, pixel_solid_angle
-from .._geometry._mesh import Mesh
+from .._geometry._mesh import Mesh, unique_rows
 
 TILE_RAYS = 1 << 18  # rays per tile: a few MB of temporaries per thread
 MARGIN = 1e-3  # of the start plane and of the cast cone, in radii
@@ -257,7 +257,7 @@ def merge_vertices(mesh: Mesh) -> tuple[Int[np.ndarray, "faces 3"], Float[np.nda
     the merged vertices' positions."""
     used, inverse = np.unique(mesh.faces, return_inverse=True)
     pos = mesh.local(mesh.vertices[used])
-    unique, merged = np.unique(pos, axis=0, return_inverse=True)
+    unique, merged = unique_rows(pos)
     return merged.reshape(-1)[inverse.reshape(-1, 3)], unique
 
 

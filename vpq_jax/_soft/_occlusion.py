@@ -30,7 +30,7 @@ from __future__ import annotations
 import numpy as np
 from jaxtyping import Float, Int
 
-from .._geometry._mesh import Mesh
+from .._geometry._mesh import Mesh, unique_rows
 
 LEVELS = 255
 OFFSET = 1e-4  # ray start offset towards the eye, in bounding-sphere radii
@@ -46,7 +46,7 @@ def is_closed(mesh: Mesh) -> bool:
     if mesh.num_faces == 0:
         return False
     key = np.round(mesh.local(mesh.vertices) * 1e8).astype(np.int64)
-    _, merged = np.unique(key, axis=0, return_inverse=True)
+    _, merged = unique_rows(key)
     c = merged.reshape(-1)[mesh.faces]
     a, b = c.reshape(-1), c[:, [1, 2, 0]].reshape(-1)
     if np.any(a == b):

@@ -30,7 +30,6 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 from jaxtyping import Float, Int, UInt8
 
-from .._exact._raycast import merge_vertices
 from .._geometry._mesh import Mesh
 from .._memory import RAY_CHUNK
 from . import _mask_kernels as kern
@@ -241,7 +240,10 @@ def mask_points(
     small = valid & (mesh.area_fractions * count < 1.0) & corners
     cover = np.zeros(0, np.int64)
     if small.any():
-        corner, verts = merge_vertices(mesh)
+        from .._exact._view import renderer
+
+        # the renderer's merge, found once per mesh (the exact pass uses it too)
+        corner, verts = renderer(mesh).merged()
         faces = np.flatnonzero(small)
         faces = faces[np.argsort(morton(mesh.local(mesh.centroids[faces]), POSITION_BITS))]
         ends = corner[faces].reshape(-1)  # vertex -> its small faces, as CSR

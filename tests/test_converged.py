@@ -435,3 +435,19 @@ def test_interpenetrating_boxes(boxes, k):
     assert np.any(partial & (0.1 * omega > tol))  # the tolerance can tell
     bad = np.abs(view.solid_angles - ref.solid_angles) > tol
     assert not bad.any(), (np.flatnonzero(bad), (view.solid_angles - ref.solid_angles)[bad])
+
+
+def test_crossings_do_not_depend_on_chunks_or_threads(boxes, monkeypatch):
+    """The crossing curves of interpenetrating boxes, found 5 faces at a time on two
+    threads, are those found in one chunk on one thread (same segments, same order:
+    `_join` sorts them), and there are some."""
+    from vpq_jax._exact import _converged
+    from vpq_jax._exact._view import renderer
+
+    r = renderer(boxes)
+    geo = r.geometry()
+    whole = _converged.find_crossings(geo, r.scene, 1)
+    monkeypatch.setattr(_converged, "_CROSS_CHUNK", 5)
+    chunked = _converged.find_crossings(geo, r.scene, 2)
+    assert len(whole) >= 4
+    np.testing.assert_array_equal(chunked, whole)

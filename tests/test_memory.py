@@ -239,3 +239,30 @@ def test_cli_select_n_bound(tmp_path: Path, monkeypatch, capsys) -> None:
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and re.search(r"n = 10000 views is more than max_n = 64", lines[0])
     assert not out.exists()
+
+
+def test_return_large_frees_fixes_the_mmap_threshold() -> None:
+    """On glibc, after `return_large_frees` a freed array above the threshold leaves the
+    resident set at once (it was its own mapping); elsewhere it says it did nothing."""
+    import platform
+
+    from vpq_jax._memory import MMAP_THRESHOLD, return_large_frees
+
+    done = return_large_frees()
+    if platform.libc_ver()[0] != "glibc":
+        assert not done
+        return
+    assert done
+
+    def resident() -> int:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+
+    # without it: 1.0, then 0.0 and 0.0 (measured): the first free raises the threshold
+    # above 8 MiB and the next arrays stay in the heap
+    size = 2 * MMAP_THRESHOLD
+    for _ in range(3):
+        a = np.ones(size, np.uint8)
+        before = resident()
+        del a
+        assert before - resident() > 0.9 * size

@@ -65,6 +65,21 @@ def test_tokens_hold_their_keys_while_registered() -> None:
         Tokens(0)
 
 
+def test_tokens_drop_forgets_an_entry_and_frees_its_keys() -> None:
+    reg: Tokens[int] = Tokens(limit=4)
+    key, other = _Key(), _Key()
+    alive = weakref.ref(key)
+    token = reg.token((key,), lambda: 7)
+    kept = reg.token((other,), lambda: 8)
+    reg.drop((key,))
+    reg.drop((key,))  # dropping what is not registered is a no-op
+    del key
+    gc.collect()
+    assert alive() is None and len(reg) == 1 and reg[kept] == 8
+    with pytest.raises(KeyError):
+        reg[token]
+
+
 def test_gc_paused_nests_and_restores() -> None:
     was = gc.isenabled()
     gc.enable()

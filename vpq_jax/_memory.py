@@ -42,6 +42,29 @@ class Available:
     limit: str
 
 
+# glibc's malloc serves a request below its mmap threshold from the heap, and raises the
+# threshold (up to 32 MiB) to the size of each mmapped block that is freed; arrays of a
+# few MB that one stage frees are then kept in the heap, fragmented, and the process's
+# resident memory carries every stage's high-water mark into the next. `vpq` owns its
+# process and fixes the threshold at `MMAP_THRESHOLD`: measured on the 1.31 M-face
+# icosphere's best view, the exact pass's peak fell from 1.82 to 1.66 GB, the build's time
+# unchanged within noise (a 1 MiB threshold cost it ~10 %: page faults of fresh mappings).
+MMAP_THRESHOLD = 4 * 2**20
+_M_MMAP_THRESHOLD = -3  # mallopt's parameter number (malloc.h)
+
+
+def return_large_frees() -> bool:
+    """Fix the C library's mmap threshold at `MMAP_THRESHOLD` (glibc's ``mallopt``), so
+    that freed large arrays go back to the OS; False where that is not glibc's."""
+    import ctypes
+
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):  # no such C library function (macOS, Windows, musl)
+        return False
+    return bool(mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD))
+
+
 def format_bytes(n: float) -> str:
     """``1536 * 2**20`` -> ``"1.5 GiB"``."""
     for unit, size in (("TiB", 2**40), ("GiB", 2**30), ("MiB", 2**20), ("KiB", 2**10)):

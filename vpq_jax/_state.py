@@ -97,6 +97,14 @@ class Tokens(Generic[V]):
                 self._tokens[ids] = token
             return token
 
+    def drop(self, keys: tuple[object, ...]) -> None:
+        """Forget the entry of the objects ``keys``, if there is one (its objects are no
+        longer held here: a caller done with a large model frees its memory)."""
+        with self._lock:
+            token = self._tokens.pop(tuple(id(k) for k in keys), None)
+            if token is not None:
+                del self._values[token]
+
     def __getitem__(self, token: int) -> V:
         """The value registered under ``token`` (`KeyError` if it was dropped)."""
         return self._values[int(token)][0]

@@ -52,7 +52,8 @@ def best_view(mesh, args: argparse.Namespace, model, tmp: str, shared: dict) -> 
     from .._exact._render import save_image, shade
     from .._plot._views import plot_search
 
-    stages = Stages(f"{mesh.name}: best view", ["starts", "optimise", "rescore"], not args.quiet)
+    names = ["build"] * (model is None) + ["starts", "optimise", "rescore"]
+    stages = Stages(f"{mesh.name}: best view", names, not args.quiet)
     try:
         res = vpq_jax.best_view(
             mesh,

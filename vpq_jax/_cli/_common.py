@@ -331,14 +331,22 @@ class Stages:
         self.bar.close()
 
 
-def soft_model(mesh: Any, distance: float, quiet: bool):
-    """The soft model the searches build by default (`build_model`), its masks sampled at
-    ``distance`` radii; says so on stderr unless ``quiet``."""
-    from .._search._best_view import build_model, check_model
+def announce_model(mesh: Any, quiet: bool) -> None:
+    """Raise now what building the default soft model (`build_model`) would raise, then
+    say on stderr, unless ``quiet``, that it is built."""
+    from .._search._best_view import check_model
 
     check_model(mesh)  # what the build would refuse, before saying that it builds
     if not quiet:
         print(f"{mesh.name}: building the soft model ({mesh.num_faces} faces)", file=sys.stderr)
+
+
+def soft_model(mesh: Any, distance: float, quiet: bool):
+    """The soft model the searches build by default (`build_model`), its masks sampled at
+    ``distance`` radii; says so on stderr unless ``quiet``."""
+    from .._search._best_view import build_model
+
+    announce_model(mesh, quiet)
     return build_model(mesh, distance)
 
 
@@ -357,8 +365,9 @@ def finish(args: argparse.Namespace, document: Any, names: Sequence[str], t0: fl
 class Search:
     """One search of `search_job`: ``check(args)`` before any work, then
     ``run(mesh, args, model, tmp, shared) -> record`` (its files written into ``tmp``, its
-    lines printed unless ``--json``; ``shared``: the seconds of the shared stages, load and
-    build, for its record's timings); ``key`` names its record when a job has several."""
+    lines printed unless ``--json``; ``model``: the shared soft model, or None for the
+    search to build its own; ``shared``: the seconds of the shared stages, load and build,
+    for its record's timings); ``key`` names its record when a job has several."""
 
     key: str
     check: Callable[[argparse.Namespace], None]
@@ -380,8 +389,13 @@ def search_job(args: argparse.Namespace, searches: Sequence[Search]) -> int:
     t_load = time.perf_counter()
     mesh = load(args.mesh)
     t0 = time.perf_counter()
-    model = soft_model(mesh, args.distance, args.quiet)
-    shared = {"load": t0 - t_load, "build": time.perf_counter() - t0}
+    shared = {"load": t0 - t_load}
+    if len(searches) > 1:  # one model for all
+        model = soft_model(mesh, args.distance, args.quiet)
+        shared["build"] = time.perf_counter() - t0
+    else:  # the search builds its own, and `best_view` frees it before its exact pass
+        announce_model(mesh, args.quiet)
+        model = None
     records = {}
     with staged(args.out) as tmp:
         for search in searches:

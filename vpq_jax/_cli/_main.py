@@ -20,6 +20,7 @@ from collections.abc import Sequence
 from typing import NoReturn
 
 from .._internal import hard_exit
+from .._memory import return_large_frees
 from . import (
     _batch,
     _best_view,
@@ -53,6 +54,8 @@ class _UsageError(Exception):
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``vpq`` command with ``argv`` (``sys.argv[1:]`` by default); return the exit
     code: 0 on success, 2 on bad input, 130 after Ctrl-C, 143 after SIGTERM."""
+    if argv is None:  # the process is the command's (`_memory.return_large_frees`)
+        return_large_frees()
     with signals() as state:
         try:
             return _main(argv)

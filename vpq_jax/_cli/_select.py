@@ -89,8 +89,8 @@ def select(mesh, args: argparse.Namespace, model, tmp: str, shared: dict) -> dic
 
 
 def _select(mesh, args: argparse.Namespace, model):
-    """`vpq_jax.select_views` with a bar: "view k" while choosing view k, then "exact" (and
-    "joint")."""
+    """`vpq_jax.select_views` with a bar: "build" (when it builds its model), "view k"
+    while choosing view k, then "exact" (and "joint")."""
     import vpq_jax
 
     from .._progress import Progress
@@ -100,7 +100,10 @@ def _select(mesh, args: argparse.Namespace, model):
 
     def note(stage: str) -> None:
         bar.label = f"{mesh.name}: selection, {stage}"
-        done = int(stage.split()[1]) - 1 if stage.startswith("view ") else total
+        if stage == "build":  # the search builds its model (a job of one search)
+            done = 0
+        else:
+            done = int(stage.split()[1]) - 1 if stage.startswith("view ") else total
         bar(done, total + 1)
 
     try:

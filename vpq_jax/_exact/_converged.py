@@ -50,11 +50,11 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-from jaxtyping import Bool, Float, Int
+from jaxtyping import Bool, Float, Int, Int8
 
 from .._constants import tol
 from .._geometry._camera import Camera
-from .._geometry._mesh import Mesh
+from .._geometry._mesh import Mesh, unique_rows
 from ._raycast import MARGIN, TILE_RAYS, facing_copy, first_copies, planes, run_all
 
 GRID = 1024  # cells a side of the image plane's grid
@@ -68,15 +68,19 @@ _EDGE_INSET = 1e-3  # crossing rays run this fraction of the way in from an edge
 _CROSS_ROUNDS = 8  # faces a crossing ray may look past
 _PLANE_DIGITS = 6  # a face's plane, in radii, to this many decimals
 _SMALL_PLANE = 64  # faces of a plane tested pair by pair (larger planes: by boxes first)
+_CROSS_CHUNK = 2**15  # faces whose edges' crossing rays are cast together
 
 
 class Geometry:
     """A mesh's float64 triangles in the bounding-sphere frame and its edges, for
     `converged_angles` (built once per mesh)."""
 
-    def __init__(self, mesh: Mesh, merged: tuple[np.ndarray, np.ndarray]):
-        """``merged``: the mesh's `_raycast.merge_vertices`."""
-        self.tri = mesh.local(mesh.triangles)  # (F, 3, 3)
+    def __init__(
+        self, mesh: Mesh, merged: tuple[np.ndarray, np.ndarray], tri: Float[np.ndarray, "f 3 3"]
+    ):
+        """``merged``: the mesh's `_raycast.merge_vertices`; ``tri``: its triangles by those
+        vertices (the renderer's, shared with `_raycast.Faces`)."""
+        self.tri = tri  # (F, 3, 3)
         self.normal, _ = planes(self.tri)  # 2 A n
         self.normal[mesh.degenerate] = 0.0
         self.offset = np.einsum("ij,ij->i", self.normal, self.tri[:, 0])
@@ -111,7 +115,8 @@ class Geometry:
         two = first[count == 2]
         self.pair = np.stack([face[two], face[two + 1]], axis=1)
         other = first[count != 2]
-        self.pair_ends = np.stack([vpos[lo[two]], vpos[hi[two]]], axis=1)  # (E, 2, 3)
+        self.vpos = vpos
+        self.pair_ends = np.stack([lo[two], hi[two]], axis=1).astype(np.int32)  # into vpos
         self.fixed = np.stack([vpos[lo[other]], vpos[hi[other]]], axis=1)  # (B, 2, 3)
         # a boundary edge's one face (-1 for a non-manifold edge)
         self.fixed_face = np.where(count[count != 2] == 1, face[other], -1)
@@ -119,7 +124,7 @@ class Geometry:
         self.oriented = up[two] != up[two + 1]  # per pair: the two wind it oppositely
         self.sealed = self._sealed(mesh, two, up, face, grp, count)
 
-    def _sealed(self, mesh: Mesh, two, up, face, grp, count) -> Int[np.ndarray, " faces"]:
+    def _sealed(self, mesh: Mesh, two, up, face, grp, count) -> Int8[np.ndarray, " faces"]:
         """Per face: +1 (-1) if it belongs to a closed surface (every edge of the
         component shared by exactly two of its faces, in opposite directions) whose
         normals point out of (into) what it encloses, else 0. From an eye outside every
@@ -144,15 +149,18 @@ class Geometry:
         volume = np.zeros(comp.max() + 1)
         np.add.at(volume, comp, np.einsum("ij,ij->i", v0, np.cross(v1, v2)))
         sign = np.where(closed, np.sign(volume), 0.0)
-        return sign[comp].astype(np.int64)
+        return sign[comp].astype(np.int8)
 
 
-def build_geometry(mesh: Mesh, scene, merged: tuple[np.ndarray, np.ndarray]) -> Geometry:
-    """The `Geometry` of ``mesh`` (its vertices ``merged`` by `_raycast.merge_vertices`)
-    with its crossing curves and coinciding faces, found with ``scene`` (the committed
-    Embree scene of ``mesh`` in the bounding-sphere frame)."""
-    geo = Geometry(mesh, merged)
-    geo.crossings = find_crossings(geo, scene)
+def build_geometry(
+    mesh: Mesh, scene, merged: tuple[np.ndarray, np.ndarray], tri: np.ndarray, threads: int
+) -> Geometry:
+    """The `Geometry` of ``mesh`` (its vertices ``merged`` by `_raycast.merge_vertices`,
+    its triangles ``tri`` by them) with its crossing curves and coinciding faces, found
+    with ``scene`` (the committed Embree scene of ``mesh`` in the bounding-sphere frame) on
+    ``threads`` threads."""
+    geo = Geometry(mesh, merged, tri)
+    geo.crossings = find_crossings(geo, scene, threads)
     geo.tied = find_ties(geo)
     return geo
 
@@ -171,8 +179,8 @@ def find_ties(geo: Geometry) -> Bool[np.ndarray, " faces"]:
     n = n * np.sign(n[np.arange(len(n)), big])[:, None]
     key = np.round(np.column_stack([n, np.einsum("ij,ij->i", n, geo.centroid)]), _PLANE_DIGITS)
     live = np.flatnonzero(geo.live & geo.own)  # copies of a face are that face
-    _, plane, count = np.unique(key[live], axis=0, return_inverse=True, return_counts=True)
-    plane = plane.reshape(-1)
+    _, plane = unique_rows(key[live])
+    count = np.bincount(plane)
     tied = np.zeros(len(geo.tri), bool)
     multi = np.flatnonzero(count[plane] > 1)
     if not len(multi):
@@ -257,7 +265,7 @@ def _overlap_2d(
     return out
 
 
-def find_crossings(geo: Geometry, scene) -> Float[np.ndarray, "k 2 3"]:
+def find_crossings(geo: Geometry, scene, threads: int = 1) -> Float[np.ndarray, "k 2 3"]:
     """Segments of the curves where faces cross one another without sharing a vertex
     (interpenetrating parts): the visibility of such faces changes along them, though
     they are no edge. Found with rays along every edge of every face (inset by
@@ -265,20 +273,38 @@ def find_crossings(geo: Geometry, scene) -> Float[np.ndarray, "k 2 3"]:
     past up to `_CROSS_ROUNDS` hits: where one meets a face that shares no vertex with its
     own, an edge of one face crosses the other, and
     each crossing pair of faces has two such points (more or fewer only numerically),
-    joined here into segments."""
+    joined here into segments. The faces go `_CROSS_CHUNK` at a time, on ``threads``
+    threads (the rays' tables are ~230 B per edge while they are cast)."""
     live = np.flatnonzero(geo.live & geo.own)
     if not len(live):
         return np.zeros((0, 2, 3))
-    tri = geo.tri[live]
-    a = tri + _EDGE_INSET * (geo.centroid[live, None, :] - tri)
+    starts = range(0, len(live), _CROSS_CHUNK)
+    found: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def run(a: int) -> None:
+        found[a] = _edge_crossings(geo, scene, live[a : a + _CROSS_CHUNK])
+
+    run_all(run, starts, threads)
+    pair = [found[a][0] for a in starts]
+    at = [found[a][1] for a in starts]
+    return _join(np.concatenate(pair), np.concatenate(at))
+
+
+def _edge_crossings(
+    geo: Geometry, scene, faces: Int[np.ndarray, " n"]
+) -> tuple[Int[np.ndarray, "k 2"], Float[np.ndarray, "k 3"]]:
+    """The crossings `find_crossings` finds on the edges of ``faces``: the pairs of faces
+    (sorted) and the points."""
+    tri = geo.tri[faces]
+    a = tri + _EDGE_INSET * (geo.centroid[faces, None, :] - tri)
     b = np.roll(a, -1, axis=1)
     org, d = a.reshape(-1, 3), (b - a).reshape(-1, 3)
     length = np.linalg.norm(d, axis=1)
     unit = d / np.where(length > 0, length, 1.0)[:, None]
-    own = np.repeat(live, 3)
+    own = np.repeat(faces, 3)
     start = np.zeros(len(own))
     todo = np.flatnonzero(length > 0)
-    found_pair, found_at = [], []
+    found_pair, found_at = [np.zeros((0, 2), np.int64)], [np.zeros((0, 3))]
     for _ in range(_CROSS_ROUNDS):
         if not len(todo):
             break
@@ -297,9 +323,7 @@ def find_crossings(geo: Geometry, scene) -> Float[np.ndarray, "k 2 3"]:
         found_at.append(o[hit][far] + t[far, None] * unit[todo[far]])
         start[todo] += t + 1e-6  # look on past every hit: an edge may cross several faces
         todo = todo[start[todo] < length[todo]]
-    if not found_pair:
-        return np.zeros((0, 2, 3))
-    return _join(np.concatenate(found_pair), np.concatenate(found_at))
+    return np.concatenate(found_pair), np.concatenate(found_at)
 
 
 def _crossing(
@@ -402,7 +426,7 @@ def _contours(geo: Geometry, view: _View, side: Float[np.ndarray, " faces"]) -> 
     from . import _converged_numba as kern
 
     flips = kern.flipped(geo.pair[:, 0], geo.pair[:, 1], side)
-    ends = np.concatenate([geo.pair_ends[flips], geo.fixed, geo.crossings])
+    ends = np.concatenate([geo.vpos[geo.pair_ends[flips]], geo.fixed, geo.crossings])
     cut, keep = kern.project_segments(
         np.ascontiguousarray(ends[:, 0]), np.ascontiguousarray(ends[:, 1]), view.target,
         view.depth, view.right, view.up, view.forward, GRID / (2.0 * view.half), GRID, _NEAR,

@@ -318,10 +318,11 @@ class Faces:
     """Float64 triangles of a mesh in the bounding-sphere frame, for re-deciding grazing
     hits: corners, altitudes, and the faces around each vertex (merged by position)."""
 
-    def __init__(self, merged: tuple[np.ndarray, np.ndarray]):
-        """``merged``: the mesh's `merge_vertices`."""
-        self.corner, vpos = merged  # (F, 3) merged vertex of each corner
-        self.tri = vpos[self.corner]  # (F, 3, 3)
+    def __init__(self, merged: tuple[np.ndarray, np.ndarray], tri: Float[np.ndarray, "f 3 3"]):
+        """``merged``: the mesh's `merge_vertices`; ``tri``: its triangles by those
+        vertices (``vpos[corner]``, the renderer's, shared with the converged pass)."""
+        self.corner = merged[0]  # (F, 3) merged vertex of each corner
+        self.tri = tri  # (F, 3, 3)
         self.altitude = altitudes(self.tri)
         flat = self.corner.reshape(-1)
         order = np.argsort(flat, kind="stable")

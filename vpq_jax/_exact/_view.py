@@ -122,6 +122,7 @@ class ExactRenderer:
         self._geometry: _converged.Geometry | None = None
         self._copies: tuple | None = None
         self._merged: tuple[np.ndarray, np.ndarray] | None = None
+        self._tri: np.ndarray | None = None
 
     @property
     def scene(self):
@@ -136,16 +137,27 @@ class ExactRenderer:
             self._merged = _raycast.merge_vertices(self.mesh)
         return self._merged
 
+    def triangles(self) -> Float[np.ndarray, "faces 3 3"]:
+        """The float64 triangles by the merged vertices, in the bounding-sphere frame (the
+        same numbers as ``mesh.local(mesh.triangles)``; one array for the grazing hits and
+        the converged pass)."""
+        if self._tri is None:
+            corner, vpos = self.merged()
+            self._tri = vpos[corner]
+        return self._tri
+
     def faces(self) -> _raycast.Faces:
         """The float64 triangles that grazing hits are re-decided with (built once)."""
         if self._faces is None:
-            self._faces = _raycast.Faces(self.merged())
+            self._faces = _raycast.Faces(self.merged(), self.triangles())
         return self._faces
 
     def geometry(self) -> _converged.Geometry:
         """The float64 triangles and edges of the converged pass (built once)."""
         if self._geometry is None:
-            self._geometry = _converged.build_geometry(self.mesh, self._scene, self.merged())
+            self._geometry = _converged.build_geometry(
+                self.mesh, self._scene, self.merged(), self.triangles(), self.threads
+            )
         return self._geometry
 
     def converged(

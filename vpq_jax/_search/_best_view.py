@@ -54,6 +54,7 @@ from .._measures._registry import (
     goal_sign,
 )
 from .._progress import Report, reporter
+from .._soft._backend import _host
 from .._soft._backend._host import model_sums
 from .._soft._finish import finish, pixel_scale
 from .._soft._model import SoftModel
@@ -70,6 +71,12 @@ MEASURES = SEARCH_MEASURES  # `best_view`'s measures (the registry's searchable 
 SEARCH_MIN_SAMPLES = 642
 SEARCH_FLOOR_SAMPLES = 300
 SEARCH_MASK_BYTES = 2**28
+# From this many faces on, the exact pass is prepared (`exact_calls`) only after the
+# search, and the search model `best_view` built is freed first (`release`): beside the
+# model (~750 B per face on a 1.31 M-face icosphere) the preparation's tables and
+# transients (~300 B per face kept, as much again while it runs) would raise the peak by
+# half. Smaller meshes prepare it in a thread from the start, where it costs no wall time.
+OVERLAP_FACES = 2**18
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -382,11 +389,14 @@ def check_search(
     return resolution, distance_bounds(distance)
 
 
-def exact_calls(mesh: Mesh) -> list[Callable[[], object]]:
-    """The exact pass's score programs, scene and geometry (crossing curves, coinciding
-    faces), to prepare in a thread from the start: the model is built and searched
-    meanwhile, and the re-scoring finds them ready."""
-    return [lambda: compile_scores(mesh), lambda: renderer(mesh).geometry()]
+def exact_calls(mesh: Mesh, geometry: bool = True) -> list[Callable[[], object]]:
+    """The exact pass's score programs and (with ``geometry``) its scene and geometry
+    (crossing curves, coinciding faces), to prepare in a thread: from the start, while the
+    model is built and searched, or (a large mesh, `OVERLAP_FACES`) the programs alone
+    while the first exact view builds the geometry. `rescore_ends` waits for the i-th
+    call before it needs it."""
+    calls = [lambda: compile_scores(mesh), lambda: renderer(mesh).geometry()]
+    return calls[: 1 + geometry]
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -395,7 +405,7 @@ class _Plan:
     of `_vmi.soft_model`), the program's coefficients and arguments, and where the sums
     over faces are computed (``host``: `_search_host`; else `_search`)."""
 
-    model: SoftModel
+    model: SoftModel | None  # None once `release`d
     measure: str  # the measure asked for
     name: str  # the soft measure optimised
     names: tuple[str, ...]  # the program's soft measures (`_program`)
@@ -438,6 +448,14 @@ def plan_search(
         solver=solver,
         max_steps=int(max_steps),
     )
+
+
+def release(plan: _Plan) -> _Plan:
+    """``plan`` without its model, which the host registry no longer holds either: once
+    the search is over, what it built can go before the exact pass needs the memory."""
+    if plan.host:
+        _host.unregister(plan.model)
+    return dataclasses.replace(plan, model=None, token=None)
 
 
 def _host_args(plan: _Plan, y0s: Array) -> tuple:
@@ -537,10 +555,11 @@ def rescore_ends(
     best = pick_separated(end_dirs, score, int(rescore), np.radians(0.5))
     best = best[ok[best]]
     eyes = np.concatenate([ends.eyes[best], begin.eyes[begin.picked[:1]]])
-    exact_ready.wait_all()
     scored = []
     for e in eyes:
+        exact_ready.wait(1)  # the geometry, when a thread prepares it (`exact_calls`)
         view = exact_view(mesh, e, resolution=resolution)
+        exact_ready.wait(0)  # the score programs
         scored.append((*exact_value(mesh, view, plan.measure, plan.mid, resolution), view))
     values = np.array([s[0] for s in scored])
     errors = np.array([s[1] for s in scored])
@@ -659,18 +678,25 @@ def best_view(
     solver = _minimise.default_solver() if solver is None else solver
     report = reporter(progress)
     timings: dict[str, float] = {}
-    with Background(exact_calls(mesh)) as exact_ready:
+    owned = model is None  # built here: freed before the exact pass
+    early = mesh.num_faces < OVERLAP_FACES
+    with Background(exact_calls(mesh) if early else []) as exact_ready:
         model, timings["build"] = timed(model_for, mesh, model, 0.5 * (lo + hi), report)
         report("starts", 0, 0)
         t0 = time.perf_counter()
         plan = plan_search(model, measure, lo, hi, solver, max_steps)
+        del model  # the plan holds it
         with Background(compile_calls(plan, starts)) as compiling:
             begin = coarse_starts(mesh, plan, coarse, starts, separation)
             timings["starts"] = time.perf_counter() - t0
             report("optimise", 0, 0)
             ends, timings["optimise"] = timed(optimise, plan, begin, compiling)
-            report("rescore", 0, 0)
+        if owned:
+            plan = release(plan)
+        report("rescore", 0, 0)
+        with Background([] if early else exact_calls(mesh, geometry=False)) as late:
             cands, timings["rescore"] = timed(
-                rescore_ends, mesh, plan, begin, ends, rescore, resolution, exact_ready
-            )
+                rescore_ends, mesh, plan, begin, ends, rescore, resolution,
+                exact_ready if early else late,
+            )  # fmt: skip
         return assemble(mesh, plan, begin, ends, cands, t_start, timings)

@@ -483,7 +483,10 @@ def _refine(parts: dict, args: tuple, samples: int, min_samples, kappa, t0) -> S
             if hi < samples and (min_samples is None or 2 * hi < min_samples):
                 continue
             new = _assemble(parts, mb, hi, distance, kappa, t0)
-            if before is not None and converged(before, _world_sweep(new, mb, lo, hi)):
+            done = before is not None and converged(before, _world_sweep(new, mb, lo, hi))
+            if model is not None:  # the coarser model's host registration (its sweeps)
+                _host.unregister(model)  # would hold the masks after the model is gone
+            if done:
                 return new  # the rows past hi were never written: no pages behind them
             model = new
             if hi < samples:  # its values at the next level's eyes, before it is refilled

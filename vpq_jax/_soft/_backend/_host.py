@@ -47,6 +47,12 @@ def register(model) -> np.ndarray:
     return np.int32(_MODELS.token(tuple(jax.tree.leaves(model)), lambda: HostModel.of(model)))
 
 
+def unregister(model) -> None:
+    """Drop ``model``'s registration (its token is then unknown): the registry no longer
+    holds its arrays."""
+    _MODELS.drop(tuple(jax.tree.leaves(model)))
+
+
 def host_model(model) -> HostModel:
     """The `HostModel` of ``model`` (registered if it was not)."""
     return _MODELS[int(register(model))]

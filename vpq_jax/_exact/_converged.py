@@ -55,6 +55,7 @@ from jaxtyping import Bool, Float, Int, Int8
 from .._constants import tol
 from .._geometry._camera import Camera
 from .._geometry._mesh import Mesh, unique_rows
+from .._geometry._sorting import stable_order_rows
 from ._raycast import MARGIN, TILE_RAYS, facing_copy, first_copies, planes, run_all
 
 GRID = 1024  # cells a side of the image plane's grid
@@ -107,8 +108,9 @@ class Geometry:
         # first copies (a face modelled twice, for both sides, is one face here)
         keep = (lo != hi) & self.own[face]
         lo, hi, face, up = lo[keep], hi[keep], face[keep], up[keep]
-        key = lo.astype(np.int64) * (int(corner.max()) + 1) + hi
-        order = np.argsort(key, kind="stable")
+        size = int(corner.max()) + 1
+        key = lo.astype(np.int64) * size + hi
+        order = stable_order_rows(np.stack([lo, hi], axis=1), size)  # that of key
         key, lo, hi, face, up = key[order], lo[order], hi[order], face[order], up[order]
         first = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
         count = np.diff(np.r_[first, len(key)])
@@ -137,17 +139,15 @@ class Geometry:
         n = mesh.num_faces
         good = np.zeros(len(count), bool)
         good[count == 2] = self.oriented
-        per_face = np.zeros(n, np.int64)
-        np.add.at(per_face, face, good[grp])
+        per_face = np.bincount(face, weights=good[grp], minlength=n)  # np.add.at, faster
         f, g = self.pair[:, 0], self.pair[:, 1]
         _, comp = connected_components(
             coo_matrix((np.ones(len(f)), (f, g)), shape=(n, n)), directed=False
         )
-        closed = np.ones(comp.max() + 1, bool)
-        np.logical_and.at(closed, comp, per_face == 3)
+        k = comp.max() + 1
+        closed = np.bincount(comp, weights=per_face != 3, minlength=k) == 0
         v0, v1, v2 = self.tri[:, 0], self.tri[:, 1], self.tri[:, 2]
-        volume = np.zeros(comp.max() + 1)
-        np.add.at(volume, comp, np.einsum("ij,ij->i", v0, np.cross(v1, v2)))
+        volume = np.bincount(comp, weights=np.einsum("ij,ij->i", v0, np.cross(v1, v2)), minlength=k)
         sign = np.where(closed, np.sign(volume), 0.0)
         return sign[comp].astype(np.int8)
 

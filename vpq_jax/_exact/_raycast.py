@@ -43,6 +43,7 @@ from jaxtyping import Float, Int
 from .._constants import tol
 from .._geometry._camera import Camera, pixel_offsets, pixel_solid_angle
 from .._geometry._mesh import Mesh, unique_rows
+from .._geometry._sorting import stable_order, unique_int_rows, unique_ints
 
 TILE_RAYS = 1 << 18  # rays per tile: a few MB of temporaries per thread
 MARGIN = 1e-3  # of the start plane and of the cast cone, in radii
@@ -255,7 +256,7 @@ def altitudes(tri: Float[np.ndarray, "faces 3 3"]) -> Float[np.ndarray, "faces 3
 def merge_vertices(mesh: Mesh) -> tuple[Int[np.ndarray, "faces 3"], Float[np.ndarray, "v 3"]]:
     """Vertices merged by position (bounding-sphere frame): each face's merged corners and
     the merged vertices' positions."""
-    used, inverse = np.unique(mesh.faces, return_inverse=True)
+    used, inverse = unique_ints(mesh.faces, len(mesh.vertices))
     pos = mesh.local(mesh.vertices[used])
     unique, merged = unique_rows(pos)
     return merged.reshape(-1)[inverse.reshape(-1, 3)], unique
@@ -273,13 +274,8 @@ def first_copies(corner: Int[np.ndarray, "faces 3"]) -> Int[np.ndarray, " faces"
     any order and winding (a face modelled twice, once for each side): itself if it has
     no copy."""
     n = len(corner)
-    key = np.sort(corner, axis=1).astype(np.int64)
-    m = int(key.max(initial=0)) + 1
-    if m**3 < 2**62:  # one integer a triangle: a flat unique
-        _, group = np.unique((key[:, 0] * m + key[:, 1]) * m + key[:, 2], return_inverse=True)
-    else:
-        _, group = np.unique(key, axis=0, return_inverse=True)
-    group = group.reshape(-1)
+    key = np.sort(corner, axis=1)
+    group = unique_int_rows(key, int(key.max(initial=0)) + 1)
     first = np.full(group.max(initial=-1) + 1, n)
     np.minimum.at(first, group, np.arange(n))
     return first[group]
@@ -325,7 +321,7 @@ class Faces:
         self.tri = tri  # (F, 3, 3)
         self.altitude = altitudes(self.tri)
         flat = self.corner.reshape(-1)
-        order = np.argsort(flat, kind="stable")
+        order = stable_order(flat, int(flat.max(initial=0)) + 1)
         self._ring = order // 3  # faces grouped by merged vertex
         self._start = np.searchsorted(flat[order], np.arange(flat.max() + 2))
 

@@ -33,6 +33,7 @@ from jaxtyping import Float, Int
 from .._errors import AUTO, CameraError, VPQError, check_resolution
 from .._geometry._camera import Camera, make_camera
 from .._geometry._mesh import Mesh
+from .._geometry._sorting import unique_ints
 from .._memory import require, with_margin
 from .._progress import reporter
 from .._state import PerObject
@@ -111,7 +112,7 @@ class ExactRenderer:
         self._scene = rtcore_scene.EmbreeScene()
         local = mesh.local(mesh.vertices)
         TriangleMesh(self._scene, local.astype(np.float32), mesh.faces.astype(np.int32))
-        used = local[np.unique(mesh.faces)]
+        used = local[unique_ints(mesh.faces, len(local))[0]]
         low, high = used.min(axis=0) - 1e-6, used.max(axis=0) + 1e-6  # float32 rounding
         # the corners of the mesh's bounding box: only rays through its image are cast
         self._corners = np.array(list(itertools.product(*zip(low, high, strict=True))))

@@ -8,13 +8,15 @@ import numpy as np
 import pytest
 
 from vpq_jax._geometry._sorting import (
+    inverse_permutation,
     stable_order,
     stable_order_rows,
     unique_int_rows,
     unique_ints,
 )
 
-CASES = [(1000, 7), (5000, 70000), (1, 1), (0, 3)]  # (length, size)
+# (length, size); 2^40: keys wider than one counting pass (Morton codes)
+CASES = [(1000, 7), (5000, 70000), (5000, 2**40), (1, 1), (0, 3)]
 
 
 def _keys(n: int, size: int, seed: int = 0) -> np.ndarray:
@@ -40,7 +42,7 @@ def test_rows_are_ordered_and_grouped_as_numpy_does(n, size):
     np.testing.assert_array_equal(unique_int_rows(rows, size), inverse.reshape(-1))
 
 
-@pytest.mark.parametrize(("n", "size"), CASES)
+@pytest.mark.parametrize(("n", "size"), [c for c in CASES if c[1] < 2**20])  # a table of size
 def test_unique_ints_is_numpys_unique(n, size):
     a = _keys(n, size).reshape(-1, 1) if n else np.zeros((0, 3), np.int64)
     values, inverse = unique_ints(a, size)
@@ -54,3 +56,8 @@ def test_keys_outside_the_range_are_refused():
         stable_order(np.array([0, 5]), 5)
     with pytest.raises(ValueError, match=r"got \[-1, 2\]"):
         unique_ints(np.array([2, -1]), 5)
+
+
+def test_inverse_permutation_is_argsort_of_a_permutation():
+    order = np.random.default_rng(1).permutation(1000)
+    np.testing.assert_array_equal(inverse_permutation(order), np.argsort(order))

@@ -21,6 +21,7 @@ from jaxtyping import Bool, Float, Int
 from .._constants import tol
 from .._errors import DegenerateFacesWarning, MeshError
 from .._internal import frame as internal_frame
+from ._sorting import unique_ints
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -217,7 +218,7 @@ def from_arrays(vertices: Any, faces: Any, *, name: str = "mesh", warn: bool = T
             f"face indices out of range: face {row} is {f[row].tolist()} but there are "
             f"{len(v)} vertices ({int(bad.any(axis=1).sum())} bad faces)"
         )
-    used = np.unique(f)
+    used = unique_ints(f, len(v))[0]  # np.unique(f), by a table of the vertices
     finite = np.isfinite(v[used]).all(axis=1)
     if not finite.all():
         raise MeshError(
@@ -228,7 +229,7 @@ def from_arrays(vertices: Any, faces: Any, *, name: str = "mesh", warn: bool = T
 
 
 def _build(v: np.ndarray, f: np.ndarray, name: str, warn: bool) -> Mesh:
-    used = np.unique(f)
+    used = unique_ints(f, len(v))[0]  # np.unique(f), by a table of the vertices
     center, radius = bounding_sphere(v[used])
     if not radius > 0:
         raise MeshError("mesh has zero extent: all its vertices coincide")

@@ -21,12 +21,26 @@ def _check(keys: np.ndarray, size: int) -> np.ndarray:
     return keys
 
 
+# Keys of at most this many values (or twice as many as there are keys) are counted in
+# one pass; wider keys (Morton codes) go by `DIGIT_BITS` at a time, least significant
+# first, each pass stable.
+ONE_PASS = 2**22
+DIGIT_BITS = 16
+
+
 def stable_order(keys: Int[np.ndarray, " n"], size: int) -> Int[np.ndarray, " n"]:
-    """``np.argsort(keys, kind="stable")`` for integer ``keys`` in [0, ``size``), by a
-    counting sort (`_sorting_numba.counting_order`)."""
+    """``np.argsort(keys, kind="stable")`` for integer ``keys`` in [0, ``size``), by
+    counting sorts (`_sorting_numba.counting_order`)."""
     from ._sorting_numba import counting_order
 
-    return counting_order(_check(keys, size), int(size))
+    keys, size = _check(keys, size), int(size)
+    if size <= max(ONE_PASS, 2 * len(keys)):
+        return counting_order(keys, size)
+    order = np.arange(len(keys))
+    mask = (1 << DIGIT_BITS) - 1
+    for shift in range(0, (size - 1).bit_length(), DIGIT_BITS):
+        order = order[counting_order((keys[order] >> shift) & mask, mask + 1)]
+    return order
 
 
 def stable_order_rows(keys: Int[np.ndarray, "n k"], size: int) -> Int[np.ndarray, " n"]:
@@ -45,7 +59,7 @@ def unique_ints(
 ) -> tuple[Int[np.ndarray, " m"], Int[np.ndarray, " n"]]:
     """``np.unique(a, return_inverse=True)`` (flattened) for integers in [0, ``size``):
     the values present in increasing order and each entry's index among them, from a
-    table of which values are present (no sort)."""
+    table of which values are present (no sort; ``size`` bytes: for index arrays)."""
     a = _check(a, size)
     present = np.zeros(int(size), bool)
     present[a] = True
@@ -64,4 +78,11 @@ def unique_int_rows(keys: Int[np.ndarray, "n k"], size: int) -> Int[np.ndarray, 
     new[1:] = np.any(rows[1:] != rows[:-1], axis=1)
     inverse = np.empty(len(keys), np.int64)
     inverse[order] = np.cumsum(new) - 1
+    return inverse
+
+
+def inverse_permutation(order: Int[np.ndarray, " n"]) -> Int[np.ndarray, " n"]:
+    """``np.argsort(order)`` for a permutation ``order`` of 0..n-1: where each index went."""
+    inverse = np.empty(len(order), np.int64)
+    inverse[order] = np.arange(len(order))
     return inverse

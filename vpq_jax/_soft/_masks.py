@@ -31,6 +31,7 @@ import numpy as np
 from jaxtyping import Float, Int, UInt8
 
 from .._geometry._mesh import Mesh
+from .._geometry._sorting import stable_order
 from .._memory import RAY_CHUNK
 from . import _mask_kernels as kern
 from ._backend._cull import POSITION_BITS, morton
@@ -247,7 +248,7 @@ def mask_points(
         faces = np.flatnonzero(small)
         faces = faces[np.argsort(morton(mesh.local(mesh.centroids[faces]), POSITION_BITS))]
         ends = corner[faces].reshape(-1)  # vertex -> its small faces, as CSR
-        by_vertex = np.argsort(ends, kind="stable")
+        by_vertex = stable_order(ends, len(verts))
         first = np.concatenate([[0], np.cumsum(np.bincount(ends, minlength=len(verts)))])
         chosen = kern.cover_corners(corner, faces, first, faces[by_vertex // 3])
         cover = np.flatnonzero(chosen)
@@ -274,7 +275,7 @@ def mask_points(
     planes = np.concatenate([normals, np.einsum("ij,ij->i", normals, pts)[:, None]], axis=1)
     # in Morton order: consecutive rays start close and meet the same geometry (lucy's
     # build: 10 % faster than in the mesh's vertex order)
-    seq = np.argsort(morton(pts, POSITION_BITS), kind="stable")
+    seq = stable_order(morton(pts, POSITION_BITS), 1 << (3 * POSITION_BITS))
     rank = np.empty_like(seq)
     rank[seq] = np.arange(len(seq))
     return (
@@ -289,10 +290,12 @@ def _corner_normals(mesh: Mesh, corner, small, cover) -> Float[np.ndarray, "cove
     """The unit area-weighted mean normal of the small faces at each vertex of ``cover``
     (NaN where they cancel)."""
     weighted = mesh.face_normals[small] * mesh.face_areas[small, None]
-    total = np.zeros((int(corner.max()) + 1, 3))
-    for j in range(3):
-        np.add.at(total, corner[small, j], weighted)
-    n = total[cover]
+    # np.add.at over the three corners in turn, as one bincount (the same sums, in the
+    # same order)
+    at = corner[small].T.reshape(-1)
+    w = np.tile(weighted, (3, 1))
+    size = int(corner.max()) + 1
+    n = np.stack([np.bincount(at, weights=w[:, c], minlength=size) for c in range(3)], 1)[cover]
     norm = np.linalg.norm(n, axis=1, keepdims=True)
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(norm > 0, n / norm, np.nan)

@@ -35,6 +35,7 @@ from jaxtyping import Array, Float, Int, UInt8
 
 from .._compat import renamed
 from .._geometry._mesh import Mesh, check_frame
+from .._geometry._sorting import inverse_permutation
 from .._geometry._viewpoints import DEFAULT_DISTANCE_FACTOR, sphere_points
 from .._measures._formulas import plogq, safe_normalise
 from .._measures._registry import MAXIMISE, SOFT_MEASURES, SOLID_ANGLE_MEASURES
@@ -184,7 +185,7 @@ class SoftModel(eqx.Module):
             exact_faces=FaceTable.build(mesh, dtype, exact_idx),
             point_faces=FaceTable.build(mesh, dtype, point_idx),
             order=jnp.asarray(order, jnp.int32),
-            inverse=jnp.asarray(np.argsort(order), jnp.int32),
+            inverse=jnp.asarray(inverse_permutation(order), jnp.int32),
             log_q=jnp.asarray(log_q[order], dtype),
             valid=jnp.asarray(~mesh.degenerate[order], dtype),
             center=jnp.asarray(mesh.center, dtype),

@@ -1,6 +1,6 @@
 """Culling for the host's forward kernel (`_numba_point.views`): an order of the point-form
 faces in which chunks of `CHUNK` faces face alike, each chunk's normal cone, and the eyes
-grouped into blocks of neighbours. numpy only.
+grouped into blocks of neighbours. numpy, and the counting sorts of `_geometry._sorting`.
 
 On a closed mesh a face whose front the eye does not see has a = 0 (its back is inside),
 and so does every face of a chunk whose faces all turn their backs to the eye. In the
@@ -27,6 +27,8 @@ from __future__ import annotations
 
 import numpy as np
 from jaxtyping import Float, Int
+
+from ..._geometry._sorting import stable_order, stable_order_rows
 
 # Point-form faces per culling chunk. The kernel takes it as an argument (`PointFaces`
 # keeps the size its cones were built for): numba's on-disk cache does not notice a change
@@ -73,7 +75,8 @@ def face_order(n: Float[np.ndarray, "faces 3"], c: Float[np.ndarray, "faces 3"])
     chunks left to sum per eye, against 67% for one Morton code of centroid and normal
     together)."""
     normal = morton(unit_normals(n), NORMAL_BITS)
-    return np.lexsort((morton(c, POSITION_BITS), normal))
+    keys = np.stack([normal, morton(c, POSITION_BITS)], axis=1)  # np.lexsort, by counting
+    return stable_order_rows(keys, 1 << (3 * POSITION_BITS))
 
 
 def cones(
@@ -122,7 +125,7 @@ def view_blocks(
         order = np.arange(n)
     else:
         u = eyes / np.maximum(np.linalg.norm(eyes, axis=1, keepdims=True), 1e-30)
-        order = np.argsort(morton(u, POSITION_BITS), kind="stable")
+        order = stable_order(morton(u, POSITION_BITS), 1 << (3 * POSITION_BITS))
     size = int(np.clip(-(-n // max(threads, 1)), 1, BLOCK))
     starts = np.append(np.arange(0, n, size), n).astype(np.int64)
     return order, starts

@@ -451,3 +451,20 @@ def test_crossings_do_not_depend_on_chunks_or_threads(boxes, monkeypatch):
     chunked = _converged.find_crossings(geo, r.scene, 2)
     assert len(whole) >= 4
     np.testing.assert_array_equal(chunked, whole)
+
+
+@pytest.mark.parametrize("far", [False, True], ids=["unit", "beyond_one"])
+def test_plane_groups_are_those_of_the_rounded_rows(far):
+    """Reference: numpy, ``np.unique(np.round(key, 6), axis=0, return_inverse=True)``, on
+    rows that round together, rows that do not, the extremes +-1 and signed zeros; with
+    ``far`` a row beyond 1 takes the general way."""
+    from vpq_jax._exact._converged import _plane_groups
+
+    rng = np.random.default_rng(5)
+    key = rng.integers(-3, 4, (3000, 4)) / 3 + rng.normal(0, 1e-9, (3000, 4))
+    key[:10] = [[1.0, -0.0, 0.0, -1.0]] * 5 + [[1.0, 0.0, -0.0, -1.0]] * 5
+    if far:
+        key[10, 3] = 7.5
+    _, ref = np.unique(np.round(key, 6), axis=0, return_inverse=True)
+    np.testing.assert_array_equal(_plane_groups(key), ref.reshape(-1))
+    assert len(np.unique(ref)) < len(key) - 100  # rows do round together

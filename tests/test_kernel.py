@@ -266,3 +266,20 @@ def test_chunk_culling_skips_only_faces_turned_away():
         facing = np.einsum("fi,fi->f", n[off], e.astype(np.float64) - c[off])
         assert np.all(facing < 0)
     assert culled > 0.2 * len(eyes) * len(n)
+
+
+@pytest.mark.parametrize(("d", "bits"), [(3, 10), (3, 5), (2, 7)])
+def test_morton_code_interleaves_the_cells_bits(d, bits):
+    """Reference: the definition, bit b of coordinate j's cell index at bit d b + j, one
+    bit at a time; points outside [-1, 1]^d fall into the edge cells."""
+    from vpq_jax._soft._backend._cull import morton
+
+    x = np.random.default_rng(3).uniform(-1.2, 1.2, (2000, d))
+    top = (1 << bits) - 1
+    q = np.clip(np.floor((x + 1.0) * 0.5 * top + 0.5), 0, top).astype(np.int64)
+    ref = np.zeros(len(x), np.int64)
+    for b in range(bits):
+        for j in range(d):
+            ref |= ((q[:, j] >> b) & 1) << (d * b + j)
+    np.testing.assert_array_equal(morton(x, bits), ref)
+    assert ref.max() < 1 << (d * bits) and len(np.unique(ref)) > 100

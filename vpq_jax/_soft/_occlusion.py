@@ -84,7 +84,7 @@ def sample_points(
     r1, r2 = rng.random(len(owner)), rng.random(len(owner))
     s = np.sqrt(r1)
     bary = np.stack([1 - s, s * (1 - r2), s * r2], axis=1)
-    tri = mesh.local(mesh.triangles[owner])
+    tri = mesh.local(mesh.vertices[mesh.faces[owner]])  # triangles[owner], of those alone
     return np.einsum("pk,pkj->pj", bary, tri), owner
 
 

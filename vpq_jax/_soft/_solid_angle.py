@@ -79,7 +79,7 @@ class FaceTable(eqx.Module):
     def build(mesh: Mesh, dtype=jnp.float32, faces: np.ndarray | None = None) -> FaceTable:
         """Rows of the faces ``faces`` (indices; all by default), in that order."""
         idx = np.arange(mesh.num_faces) if faces is None else np.asarray(faces)
-        t = (mesh.triangles[idx] - mesh.center) / mesh.radius  # (F, 3, 3), float64
+        t = (mesh.vertices[mesh.faces[idx]] - mesh.center) / mesh.radius  # (F, 3, 3), float64
         v0, v1, v2 = t[:, 0], t[:, 1], t[:, 2]
         n = np.cross(v1 - v0, v2 - v0)
         n[mesh.degenerate[idx]] = 0.0

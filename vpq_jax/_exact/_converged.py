@@ -56,7 +56,7 @@ from .._constants import tol
 from .._geometry._camera import Camera
 from .._geometry._mesh import Mesh, unique_rows
 from .._geometry._sorting import stable_order_rows, unique_int_rows
-from ._raycast import MARGIN, TILE_RAYS, facing_copy, first_copies, planes, run_all
+from ._raycast import MARGIN, TILE_RAYS, facing_copy, planes, run_all
 
 GRID = 1024  # cells a side of the image plane's grid
 BUCKET = 4  # segments are listed by squares of BUCKET x BUCKET cells
@@ -77,11 +77,17 @@ class Geometry:
     `converged_angles` (built once per mesh)."""
 
     def __init__(
-        self, mesh: Mesh, merged: tuple[np.ndarray, np.ndarray], tri: Float[np.ndarray, "f 3 3"]
+        self,
+        mesh: Mesh,
+        merged: tuple[np.ndarray, np.ndarray],
+        tri: Float[np.ndarray, "f 3 3"],
+        rep: Int[np.ndarray, " f"],
     ):
         """``merged``: the mesh's `_raycast.merge_vertices`; ``tri``: its triangles by those
-        vertices (the renderer's, shared with `_raycast.Faces`)."""
+        vertices (the renderer's, shared with `_raycast.Faces`); ``rep``: its
+        `_raycast.first_copies` (the renderer's too)."""
         self.tri = tri  # (F, 3, 3)
+        self.rep = rep
         self.normal, _ = planes(self.tri)  # 2 A n
         self.normal[mesh.degenerate] = 0.0
         self.offset = np.einsum("ij,ij->i", self.normal, self.tri[:, 0])
@@ -97,7 +103,6 @@ class Geometry:
         non-manifold: ``fixed``, (B, 2, 3))."""
         corner, vpos = merged
         self.corner = corner  # (F, 3) merged vertex of each corner
-        self.rep = first_copies(corner)
         self.own = self.rep == np.arange(mesh.num_faces)  # the first of its copies
         a = corner[:, [0, 1, 2]].reshape(-1)
         b = corner[:, [1, 2, 0]].reshape(-1)
@@ -153,13 +158,13 @@ class Geometry:
 
 
 def build_geometry(
-    mesh: Mesh, scene, merged: tuple[np.ndarray, np.ndarray], tri: np.ndarray, threads: int
+    mesh: Mesh, scene, merged: tuple[np.ndarray, np.ndarray], tri: np.ndarray, rep, threads: int
 ) -> Geometry:
     """The `Geometry` of ``mesh`` (its vertices ``merged`` by `_raycast.merge_vertices`,
-    its triangles ``tri`` by them) with its crossing curves and coinciding faces, found
-    with ``scene`` (the committed Embree scene of ``mesh`` in the bounding-sphere frame) on
-    ``threads`` threads."""
-    geo = Geometry(mesh, merged, tri)
+    its triangles ``tri`` by them, its faces' first copies ``rep``) with its crossing
+    curves and coinciding faces, found with ``scene`` (the committed Embree scene of
+    ``mesh`` in the bounding-sphere frame) on ``threads`` threads."""
+    geo = Geometry(mesh, merged, tri, rep)
     geo.crossings = find_crossings(geo, scene, threads)
     geo.tied = find_ties(geo)
     return geo

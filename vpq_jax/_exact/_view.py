@@ -124,6 +124,7 @@ class ExactRenderer:
         self._copies: tuple | None = None
         self._merged: tuple[np.ndarray, np.ndarray] | None = None
         self._tri: np.ndarray | None = None
+        self._rep: np.ndarray | None = None
 
     @property
     def scene(self):
@@ -147,6 +148,13 @@ class ExactRenderer:
             self._tri = vpos[corner]
         return self._tri
 
+    def first_copies(self) -> Int[np.ndarray, " faces"]:
+        """Each face's first copy (`_raycast.first_copies` of the merged corners; found
+        once, for the faces' copies and the converged pass)."""
+        if self._rep is None:
+            self._rep = _raycast.first_copies(self.merged()[0])
+        return self._rep
+
     def faces(self) -> _raycast.Faces:
         """The float64 triangles that grazing hits are re-decided with (built once)."""
         if self._faces is None:
@@ -157,8 +165,9 @@ class ExactRenderer:
         """The float64 triangles and edges of the converged pass (built once)."""
         if self._geometry is None:
             self._geometry = _converged.build_geometry(
-                self.mesh, self._scene, self.merged(), self.triangles(), self.threads
-            )
+                self.mesh, self._scene, self.merged(), self.triangles(), self.first_copies(),
+                self.threads,
+            )  # fmt: skip
         return self._geometry
 
     def converged(
@@ -176,7 +185,7 @@ class ExactRenderer:
         face's first copy and the planes (N, N . v0, bounding-sphere frame) of the faces;
         None for one without (found once)."""
         if self._copies is None:
-            rep = _raycast.first_copies(self.merged()[0])
+            rep = self.first_copies()
             if (rep == np.arange(len(rep))).all():
                 self._copies = ()
             else:

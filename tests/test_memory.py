@@ -58,7 +58,10 @@ def test_sphere_points_estimate() -> None:
     ],
 )
 def test_exact_view_estimate(subdivisions: int, eye: tuple, resolution: int, tight: bool) -> None:
-    # a new Mesh has a new renderer: this is a first view, which builds its tables
+    # a new Mesh has a new renderer: this is a first view, which builds its tables; the
+    # kernels it calls are compiled (or loaded from numba's cache) first, on another mesh:
+    # numba's own first-use allocations are not the view's
+    vq.exact_view(vq.load_mesh(trimesh.creation.icosphere(1)), np.array(eye), resolution=64)
     mesh = vq.load_mesh(trimesh.creation.icosphere(subdivisions))
     peak = _traced_peak(lambda: vq.exact_view(mesh, np.array(eye), resolution=resolution))
     estimate = exact_view_bytes(resolution, mesh.num_faces)
@@ -242,27 +245,35 @@ def test_cli_select_n_bound(tmp_path: Path, monkeypatch, capsys) -> None:
 
 
 def test_return_large_frees_fixes_the_mmap_threshold() -> None:
-    """On glibc, after `return_large_frees` a freed array above the threshold leaves the
-    resident set at once (it was its own mapping); elsewhere it says it did nothing."""
+    """On glibc, after `return_large_frees` (called first thing, as `vpq` does) a freed
+    array above the threshold leaves the resident set at once, every time; elsewhere it
+    says it did nothing. In a fresh process: in one that has already freed large blocks
+    into its heap, malloc serves the next ones from those (so `vpq` calls it before any
+    work)."""
     import platform
 
-    from vpq_jax._memory import MMAP_THRESHOLD, return_large_frees
-
-    done = return_large_frees()
+    child = """
+import os, sys, numpy as np
+from vpq_jax._memory import MMAP_THRESHOLD, return_large_frees
+done = return_large_frees()
+def resident():
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+size = 2 * MMAP_THRESHOLD
+out = []
+for _ in range(3):
+    a = np.ones(size, np.uint8)
+    before = resident()
+    del a
+    out.append((before - resident()) / size)
+print(done, *out)
+"""
+    res = subprocess.run([sys.executable, "-c", child], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    done, *freed = res.stdout.split()
     if platform.libc_ver()[0] != "glibc":
-        assert not done
+        assert done == "False"
         return
-    assert done
-
-    def resident() -> int:
-        with open("/proc/self/statm") as f:
-            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
-
-    # without it: 1.0, then 0.0 and 0.0 (measured): the first free raises the threshold
-    # above 8 MiB and the next arrays stay in the heap
-    size = 2 * MMAP_THRESHOLD
-    for _ in range(3):
-        a = np.ones(size, np.uint8)
-        before = resident()
-        del a
-        assert before - resident() > 0.9 * size
+    # without the call: 1.0, then 0.0 and 0.0 (measured): the first free raises glibc's
+    # threshold above 8 MiB and the next arrays stay in the heap
+    assert done == "True" and all(float(x) > 0.9 for x in freed), res.stdout

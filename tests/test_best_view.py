@@ -304,3 +304,43 @@ def test_choose_never_picks_an_empty_view() -> None:
     assert _best_view.choose(values, errors, soft, True, np.array([False, True])) == 0
     assert _best_view.choose(values, errors, soft, True, np.array([True, False])) == 1
     assert _best_view.choose(values, errors, soft, True, np.array([True, True])) == 0
+
+
+@pytest.mark.parametrize("measure", ["kl", "heuristic"])
+def test_a_model_best_view_built_is_freed_before_the_exact_pass(cube, measure, monkeypatch):
+    """`best_view` without a model builds one and lets it go once searched: the host
+    registry holds nothing of it during the exact pass or after (the heuristic's search is
+    JAX's, but its sweeps still register the model); a model the caller gives stays
+    registered."""
+    import gc
+    import weakref
+
+    from vpq_jax._search import _best_view
+
+    mesh, _ = cube
+    from vpq_jax._soft._backend import _host
+
+    before = len(_host._MODELS)
+    seen = {}
+    real = _best_view.exact_view
+
+    def spy(mesh, eye, **kw):  # the model must be gone by the first exact view
+        gc.collect()
+        seen.setdefault("alive", seen["model"]() is not None)
+        seen.setdefault("registered", len(_host._MODELS) - before)
+        return real(mesh, eye, **kw)
+
+    build = _best_view.build_model
+
+    def keep(mesh, distance):
+        model = build(mesh, distance)
+        seen["model"] = weakref.ref(model)
+        return model
+
+    monkeypatch.setattr(_best_view, "exact_view", spy)
+    monkeypatch.setattr(_best_view, "build_model", keep)
+    vq.best_view(mesh, measure, starts=2, coarse=42, rescore=1)
+    assert seen == {"model": seen["model"], "alive": False, "registered": 0}
+    given = build(mesh, 3.0)
+    vq.best_view(mesh, measure, starts=2, coarse=42, rescore=1, model=given)
+    assert len(_host._MODELS) - before == 1  # the caller's, registered by its sweeps

@@ -453,8 +453,7 @@ def plan_search(
 def release(plan: _Plan) -> _Plan:
     """``plan`` without its model, which the host registry no longer holds either: once
     the search is over, what it built can go before the exact pass needs the memory."""
-    if plan.host:
-        _host.unregister(plan.model)
+    _host.unregister(plan.model)  # the host sweeps register it even when the search is JAX's
     return dataclasses.replace(plan, model=None, token=None)
 
 

@@ -308,39 +308,42 @@ def test_choose_never_picks_an_empty_view() -> None:
 
 @pytest.mark.parametrize("measure", ["kl", "heuristic"])
 def test_a_model_best_view_built_is_freed_before_the_exact_pass(cube, measure, monkeypatch):
-    """`best_view` without a model builds one and lets it go once searched: the host
-    registry holds nothing of it during the exact pass or after (the heuristic's search is
-    JAX's, but its sweeps still register the model); a model the caller gives stays
-    registered."""
+    """`best_view` without a model builds one and lets it go once searched: by the first
+    exact view the model is gone and the host registry holds none of its arrays (the
+    heuristic's search is JAX's, but its sweeps still register the model); a model the
+    caller gives stays registered. (The registry holds at most 8 models, so what counts
+    is which arrays it holds, not how many entries.)"""
     import gc
     import weakref
 
-    from vpq_jax._search import _best_view
+    import jax
 
-    mesh, _ = cube
     from vpq_jax._soft._backend import _host
 
-    before = len(_host._MODELS)
+    mesh, _ = cube
     seen = {}
-    real = _best_view.exact_view
+
+    def held(ids: tuple[int, ...]) -> bool:
+        return ids in _host._MODELS._tokens  # the registry's key: the arrays' ids
+
+    real, build = _best_view.exact_view, _best_view.build_model
 
     def spy(mesh, eye, **kw):  # the model must be gone by the first exact view
         gc.collect()
         seen.setdefault("alive", seen["model"]() is not None)
-        seen.setdefault("registered", len(_host._MODELS) - before)
+        seen.setdefault("held", held(seen["ids"]))
         return real(mesh, eye, **kw)
-
-    build = _best_view.build_model
 
     def keep(mesh, distance):
         model = build(mesh, distance)
         seen["model"] = weakref.ref(model)
+        seen["ids"] = tuple(id(x) for x in jax.tree.leaves(model))
         return model
 
     monkeypatch.setattr(_best_view, "exact_view", spy)
     monkeypatch.setattr(_best_view, "build_model", keep)
     vq.best_view(mesh, measure, starts=2, coarse=42, rescore=1)
-    assert seen == {"model": seen["model"], "alive": False, "registered": 0}
+    assert (seen["alive"], seen["held"]) == (False, False)
     given = build(mesh, 3.0)
     vq.best_view(mesh, measure, starts=2, coarse=42, rescore=1, model=given)
-    assert len(_host._MODELS) - before == 1  # the caller's, registered by its sweeps
+    assert held(tuple(id(x) for x in jax.tree.leaves(given)))  # registered by its sweeps

@@ -248,7 +248,7 @@ def test_top_regret_is_the_other_models_loss_at_ones_best() -> None:
 def test_unique_rows_is_numpys_unique_by_rows() -> None:
     """`unique_rows` against ``np.unique(axis=0, return_inverse=True)`` (the reference it
     replaces) on rows with many repeats, signed zeros and one column constant."""
-    from vpq_jax._geometry._mesh import unique_rows
+    from vpq_jax._geometry._sorting import unique_rows
 
     rng = np.random.default_rng(5)
     a = rng.integers(-3, 4, size=(5000, 3)).astype(np.float64)

@@ -54,8 +54,8 @@ from jaxtyping import Bool, Float, Int, Int8
 
 from .._constants import tol
 from .._geometry._camera import Camera
-from .._geometry._mesh import Mesh, unique_rows
-from .._geometry._sorting import stable_order_rows, unique_int_rows
+from .._geometry._mesh import Mesh
+from .._geometry._sorting import stable_order_rows, unique_int_rows, unique_rows
 from ._raycast import MARGIN, TILE_RAYS, facing_copy, planes, run_all
 
 GRID = 1024  # cells a side of the image plane's grid

@@ -42,8 +42,8 @@ from jaxtyping import Float, Int
 
 from .._constants import tol
 from .._geometry._camera import Camera, pixel_offsets, pixel_solid_angle
-from .._geometry._mesh import Mesh, unique_rows
-from .._geometry._sorting import stable_order, unique_int_rows, unique_ints
+from .._geometry._mesh import Mesh
+from .._geometry._sorting import stable_order, unique_int_rows, unique_ints, unique_rows
 
 TILE_RAYS = 1 << 18  # rays per tile: a few MB of temporaries per thread
 MARGIN = 1e-3  # of the start plane and of the cast cone, in radii

@@ -352,21 +352,3 @@ def _ball_through(p: np.ndarray) -> tuple[np.ndarray, float] | None:
         return None
     c = p[0] + np.linalg.solve(gram, rhs) @ a
     return c, float(np.linalg.norm(p[0] - c))
-
-
-def unique_rows(
-    a: Float[np.ndarray, "n k"],
-) -> tuple[Float[np.ndarray, "m k"], Int[np.ndarray, " n"]]:
-    """``np.unique(a, axis=0, return_inverse=True)`` (the distinct rows in lexicographic
-    order, and each row's index among them) by one lexsort: np.unique's structured sort took
-    1.65 s on the 655k vertices of a 1.31 M-face icosphere."""
-    a = np.asarray(a)
-    if len(a) == 0:
-        return a.copy(), np.zeros(0, np.int64)
-    order = np.lexsort(a.T[::-1])
-    rows = a[order]
-    new = np.ones(len(a), bool)
-    new[1:] = np.any(rows[1:] != rows[:-1], axis=1)
-    inverse = np.empty(len(a), np.int64)
-    inverse[order] = np.cumsum(new) - 1
-    return rows[new], inverse

@@ -1,4 +1,5 @@
-"""Sorting and grouping of index arrays (vertex and face indices) in linear time.
+"""Sorting and grouping of index arrays (vertex and face indices) in linear time, and of
+rows of numbers (`unique_rows`).
 
 A mesh's index arrays hold small non-negative integers: a counting sort orders them in
 O(n + size), where numpy's stable sort of int64 is a timsort. Each function here returns
@@ -11,7 +12,7 @@ nearly sorted); ``np.unique(return_inverse=True)`` 2.9 s and `unique_ints` 0.37 
 from __future__ import annotations
 
 import numpy as np
-from jaxtyping import Int
+from jaxtyping import Float, Int
 
 
 def _check(keys: np.ndarray, size: int) -> np.ndarray:
@@ -72,13 +73,31 @@ def unique_int_rows(keys: Int[np.ndarray, "n k"], size: int) -> Int[np.ndarray, 
     integers in [0, ``size``): each row's index among the distinct rows in lexicographic
     order."""
     keys = np.asarray(keys)
-    order = stable_order_rows(keys, size)
-    rows = keys[order]
-    new = np.ones(len(keys), bool)
+    return _grouped(keys, stable_order_rows(keys, size))[1]
+
+
+def unique_rows(
+    a: Float[np.ndarray, "n k"],
+) -> tuple[Float[np.ndarray, "m k"], Int[np.ndarray, " n"]]:
+    """``np.unique(a, axis=0, return_inverse=True)`` for rows of any numbers (the distinct
+    rows in lexicographic order, and each row's index among them) by one lexsort:
+    np.unique's structured sort took 1.65 s on the 655k vertices of a 1.31 M-face
+    icosphere."""
+    a = np.asarray(a)
+    if len(a) == 0:
+        return a.copy(), np.zeros(0, np.int64)
+    return _grouped(a, np.lexsort(a.T[::-1]))
+
+
+def _grouped(a: np.ndarray, order: Int[np.ndarray, " n"]) -> tuple[np.ndarray, np.ndarray]:
+    """The distinct rows of ``a`` and each row's index among them, from ``order``, an
+    order of its rows that sorts them lexicographically."""
+    rows = a[order]
+    new = np.ones(len(a), bool)
     new[1:] = np.any(rows[1:] != rows[:-1], axis=1)
-    inverse = np.empty(len(keys), np.int64)
+    inverse = np.empty(len(a), np.int64)
     inverse[order] = np.cumsum(new) - 1
-    return inverse
+    return rows[new], inverse
 
 
 def inverse_permutation(order: Int[np.ndarray, " n"]) -> Int[np.ndarray, " n"]:

@@ -30,7 +30,8 @@ from __future__ import annotations
 import numpy as np
 from jaxtyping import Float, Int
 
-from .._geometry._mesh import Mesh, unique_rows
+from .._geometry._mesh import Mesh
+from .._geometry._sorting import unique_rows
 
 LEVELS = 255
 OFFSET = 1e-4  # ray start offset towards the eye, in bounding-sphere radii

@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 from jaxtyping import Float, Int
 
-from ..._geometry._sorting import stable_order, stable_order_rows
+from ..._geometry._sorting import stable_order
 
 # Point-form faces per culling chunk. The kernel takes it as an argument (`PointFaces`
 # keeps the size its cones were built for): numba's on-disk cache does not notice a change
@@ -85,9 +85,10 @@ def face_order(n: Float[np.ndarray, "faces 3"], c: Float[np.ndarray, "faces 3"])
     radii away sees the back of a face mostly by its normal (lucy: 61% of the 64-face
     chunks left to sum per eye, against 67% for one Morton code of centroid and normal
     together)."""
-    normal = morton(unit_normals(n), NORMAL_BITS)
-    keys = np.stack([normal, morton(c, POSITION_BITS)], axis=1)  # np.lexsort, by counting
-    return stable_order_rows(keys, 1 << (3 * POSITION_BITS))
+    # np.lexsort((position, normal)), least significant key first, each by its own width
+    order = stable_order(morton(c, POSITION_BITS), 1 << (3 * POSITION_BITS))
+    normal = morton(unit_normals(n[order]), NORMAL_BITS)
+    return order[stable_order(normal, 1 << (3 * NORMAL_BITS))]
 
 
 def cones(

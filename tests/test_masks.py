@@ -196,6 +196,24 @@ def test_refining_build_stops_where_the_ranking_settles() -> None:
     )
 
 
+def test_a_build_whose_first_level_is_its_last_compares_nothing(monkeypatch) -> None:
+    """With min_samples = samples (the search model of a mesh of millions of faces) the
+    model is returned whatever a comparison would say: no coarser model is assembled and
+    no sweep is run, and the masks are those of the build without min_samples (the
+    unmeasured entries are refilled from the measured ones, whatever filled them before)."""
+    from vpq_jax._soft import _model
+
+    mesh = vq.load_mesh(trimesh.creation.box((1.0, 2.0, 3.0)))
+    full = vq.SoftModel.build(mesh, samples=300, points=2048)
+    calls = []
+    assemble = _model._assemble
+    monkeypatch.setattr(_model, "_assemble", lambda *a: calls.append(a[2]) or assemble(*a))
+    monkeypatch.setattr(_model, "_world_sweep", lambda *a: pytest.fail("swept"))
+    once = vq.SoftModel.build(mesh, samples=300, min_samples=300, points=2048)
+    assert calls == [300]
+    np.testing.assert_array_equal(np.asarray(once.front_masks), np.asarray(full.front_masks))
+
+
 def _closed_cases() -> dict[str, trimesh.Trimesh]:
     box = trimesh.creation.box()
     move = trimesh.transformations.translation_matrix

@@ -481,18 +481,25 @@ def _refine(parts: dict, args: tuple, samples: int, min_samples, kappa, t0) -> S
             # the band of this level's model (a fixed band, the final model's, let coarse
             # levels infer more: 9 % fewer rays on lucy, but a 2.3 % regret on the chair)
             mb.cast(lo, hi, _reach(distance, hi))
-            if hi < samples and (min_samples is None or 2 * hi < min_samples):
-                continue
-            new = _assemble(parts, mb, hi, distance, kappa, t0)
-            done = before is not None and converged(before, _world_sweep(new, mb, lo, hi))
-            if model is not None:  # the coarser model's host registration (its sweeps)
-                _host.unregister(model)  # would hold the masks after the model is gone
-            if done:
-                return new  # the rows past hi were never written: no pages behind them
-            model = new
-            if hi < samples:  # its values at the next level's eyes, before it is refilled
-                before = _world_sweep(model, mb, *steps[i + 1])
-        return model
+            if hi == samples:  # the last level's model is the answer: nothing to compare
+                break
+            if min_samples is not None and 2 * hi >= min_samples:
+                if before is None and steps[i + 1][1] == samples:
+                    continue  # a model only the last level's could be compared with
+                new = _assemble(parts, mb, hi, distance, kappa, t0)
+                done = before is not None and converged(before, _world_sweep(new, mb, lo, hi))
+                if model is not None:  # the coarser model's host registration (its sweeps)
+                    _host.unregister(model)  # would hold the masks after the model is gone
+                if done:
+                    return new  # the rows past hi were never written: no pages behind them
+                model = new
+                # its values at the next level's eyes, before it is refilled (unless the
+                # next level is the last, whose model is returned whatever they say)
+                nxt = steps[i + 1]
+                before = _world_sweep(model, mb, *nxt) if nxt[1] < samples else None
+        if model is not None:
+            _host.unregister(model)
+        return _assemble(parts, mb, samples, distance, kappa, t0)
 
 
 def _world_sweep(model: SoftModel, mb: MaskBuild, lo: int, hi: int) -> dict:

@@ -374,3 +374,27 @@ def test_item_buffer_equals_an_independent_float64_caster(distance, turn, fov, r
     ours = view.item_buffer.reshape(-1)
     assert (ref >= 0).any(), "the camera should see the mesh"
     assert np.mean(ours == ref) >= (1.0 if resolution < 8 else 0.998), np.mean(ours == ref)
+
+
+def test_altitudes_are_twice_the_area_over_the_opposite_edge():
+    """`_raycast.altitudes` (a numba kernel on the merged vertices) against the definition
+    in numpy on the triangles, bit for bit (the grazing screen compares with it), with
+    degenerate triangles (a repeated corner, collinear corners) at 0; and a right
+    triangle's altitudes in closed form."""
+    from vpq_jax._exact import _raycast
+
+    rng = np.random.default_rng(5)
+    vpos = rng.normal(size=(60, 3))
+    vpos[7] = vpos[3] + 0.5 * (vpos[5] - vpos[3])  # collinear with 3 and 5
+    corner = rng.integers(0, 60, size=(400, 3))
+    corner[:3] = [[1, 1, 2], [4, 4, 4], [3, 5, 7]]
+    tri = vpos[corner]
+    opposite = np.linalg.norm(np.roll(tri, -2, axis=1) - np.roll(tri, -1, axis=1), axis=2)
+    twice = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        want = np.nan_to_num(twice[:, None] / opposite, posinf=0.0)
+    got = _raycast.altitudes(corner, vpos)
+    np.testing.assert_array_equal(got, want)
+    assert (got[:2] == 0).all() and np.abs(got[2]).max() < 1e-12
+    right = _raycast.altitudes(np.array([[0, 1, 2]]), np.array([[0, 0, 0], [3, 0, 0], [0, 4, 0.0]]))
+    np.testing.assert_allclose(right[0], [12 / 5, 3, 4], rtol=1e-15)  # 3-4-5

@@ -244,13 +244,17 @@ def run_all(work: Callable[..., None], starts, threads: int, *rest) -> None:
             f.result()
 
 
-def altitudes(tri: Float[np.ndarray, "faces 3 3"]) -> Float[np.ndarray, "faces 3"]:
-    """Each triangle's altitude from each corner (0 for degenerate ones): a point's
-    barycentric coordinate k times altitude k is its distance from the edge opposite k."""
-    opposite = np.linalg.norm(np.roll(tri, -2, axis=1) - np.roll(tri, -1, axis=1), axis=2)
-    twice_area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.nan_to_num(twice_area[:, None] / opposite, posinf=0.0)
+def altitudes(
+    corner: Int[np.ndarray, "faces 3"], vpos: Float[np.ndarray, "v 3"]
+) -> Float[np.ndarray, "faces 3"]:
+    """Each triangle's (``vpos[corner]``) altitude from each corner (0 for degenerate
+    ones): a point's barycentric coordinate k times altitude k is its distance from the
+    edge opposite k (`_raycast_numba.altitudes`: no (faces, 3, 3) temporaries)."""
+    from ._raycast_numba import altitudes as kernel
+
+    out = np.empty((len(corner), 3))
+    kernel(np.ascontiguousarray(vpos, np.float64), np.ascontiguousarray(corner), out)
+    return out
 
 
 def merge_vertices(mesh: Mesh) -> tuple[Int[np.ndarray, "faces 3"], Float[np.ndarray, "v 3"]]:
@@ -319,7 +323,7 @@ class Faces:
         vertices (``vpos[corner]``, the renderer's, shared with the converged pass)."""
         self.corner = merged[0]  # (F, 3) merged vertex of each corner
         self.tri = tri  # (F, 3, 3)
-        self.altitude = altitudes(self.tri)
+        self.altitude = altitudes(*merged)
         flat = self.corner.reshape(-1)
         order = stable_order(flat, int(flat.max(initial=0)) + 1)
         self._ring = order // 3  # faces grouped by merged vertex

@@ -116,7 +116,6 @@ class ExactRenderer:
         low, high = used.min(axis=0) - 1e-6, used.max(axis=0) + 1e-6  # float32 rounding
         # the corners of the mesh's bounding box: only rays through its image are cast
         self._corners = np.array(list(itertools.product(*zip(low, high, strict=True))))
-        self._altitude = _raycast.altitudes(mesh.local(mesh.triangles)).astype(np.float32)
         # the first run commits the scene: do it here, not in racing threads
         self._scene.run(np.zeros((1, 3), np.float32), np.ones((1, 3), np.float32))
         self._faces: _raycast.Faces | None = None
@@ -125,6 +124,7 @@ class ExactRenderer:
         self._merged: tuple[np.ndarray, np.ndarray] | None = None
         self._tri: np.ndarray | None = None
         self._rep: np.ndarray | None = None
+        self._altitude: np.ndarray | None = None
 
     @property
     def scene(self):
@@ -154,6 +154,13 @@ class ExactRenderer:
         if self._rep is None:
             self._rep = _raycast.first_copies(self.merged()[0])
         return self._rep
+
+    def altitude(self) -> Float[np.ndarray, "faces 3"]:
+        """The faces' altitudes in float32 (`_raycast.altitudes`: the float64 ones of
+        `faces`, rounded), with which hits are screened for grazing (found once)."""
+        if self._altitude is None:
+            self._altitude = self.faces().altitude.astype(np.float32)
+        return self._altitude
 
     def faces(self) -> _raycast.Faces:
         """The float64 triangles that grazing hits are re-decided with (built once)."""
@@ -189,7 +196,7 @@ class ExactRenderer:
             if (rep == np.arange(len(rep))).all():
                 self._copies = ()
             else:
-                self._copies = (rep, *_raycast.planes(self.mesh.local(self.mesh.triangles)))
+                self._copies = (rep, *_raycast.planes(self.triangles()))
         return self._copies or None
 
     def cast(self, camera: Camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -199,7 +206,7 @@ class ExactRenderer:
         decides)."""
         rays = _raycast.Rays.of(self.mesh, camera)
         out = _raycast.cast(
-            self._scene, self.faces, rays, self._altitude, self.threads, self._corners
+            self._scene, self.faces, rays, self.altitude(), self.threads, self._corners
         )
         copies = self.copies()
         if copies is None:
@@ -249,11 +256,12 @@ def renderer(mesh: Mesh) -> ExactRenderer:
 # casting thread, one tile of at most `_raycast.TILE_RAYS` rays (float32 origins and
 # directions, Embree's hit record, the pixels' solid angles and the grazing screen: 44 B
 # per ray); per face, on the mesh's first view, the float64 tables of the grazing
-# re-decision (vertices, edges, altitudes and the faces around each vertex: 360 B per
-# face); 6 MiB for the Embree scene and small arrays.
+# re-decision (vertices, edges, altitudes and the faces around each vertex: 290 B per
+# face, measured 285 by tracemalloc on icospheres of 82k and 328k faces); 6 MiB for the
+# Embree scene and small arrays.
 EXACT_PIXEL_BYTES = 8
 EXACT_TILE_RAY_BYTES = 44
-EXACT_FACE_BYTES = 360
+EXACT_FACE_BYTES = 290
 EXACT_FIXED_BYTES = 6 * 2**20
 
 

@@ -1,0 +1,25 @@
+"""The numba code of `vpq_jax._exact._raycast`: the triangles' altitudes, from the merged
+vertices without a (faces, 3, 3) temporary. Module-level functions, so that numba caches
+the compiled code on disk."""
+
+import numba as nb
+import numpy as np
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")  # x / 0: inf or nan, no raise
+def altitudes(vpos, corner, out):
+    """Into ``out[f, k]``: triangle f's (corners ``vpos[corner[f]]``) altitude from corner
+    k, twice its area over the length of the edge opposite k; 0 where that is not finite
+    (a degenerate triangle). In float64, without fastmath: the bits of the same operations
+    in numpy (``np.cross``, ``np.linalg.norm``), which `tests/test_raycast.py` checks."""
+    for f in range(len(corner)):
+        a, b, c = vpos[corner[f, 0]], vpos[corner[f, 1]], vpos[corner[f, 2]]
+        u0, u1, u2 = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+        v0, v1, v2 = c[0] - a[0], c[1] - a[1], c[2] - a[2]
+        x, y, z = u1 * v2 - u2 * v1, u2 * v0 - u0 * v2, u0 * v1 - u1 * v0
+        twice_area = np.sqrt(x * x + y * y + z * z)
+        for k in range(3):
+            p, q = vpos[corner[f, (k + 2) % 3]], vpos[corner[f, (k + 1) % 3]]
+            d0, d1, d2 = p[0] - q[0], p[1] - q[1], p[2] - q[2]
+            h = twice_area / np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+            out[f, k] = h if np.isfinite(h) else 0.0

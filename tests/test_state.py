@@ -116,3 +116,41 @@ def test_gc_paused_across_threads() -> None:
     release.set()
     t.join()
     assert gc.isenabled()
+
+
+def test_the_vpq_process_collects_rarely_and_runs_blas_on_one_thread() -> None:
+    """What ``vpq`` sets up for its own process, seen from a fresh one: importing the
+    command line sets OpenBLAS to one thread before numpy loads it (unless the
+    environment says otherwise), and `collect_rarely` leaves 30k new cycles of objects
+    to one collection pass of the first generation where Python's defaults run ~40."""
+    import os
+    import subprocess
+    import sys
+
+    code = """
+import gc, os
+import vpq_jax._cli
+import numpy
+from vpq_jax._state import COMMAND_GC_THRESHOLD, collect_rarely
+passes = []
+gc.callbacks.append(lambda phase, info: phase == "start" and passes.append(info["generation"]))
+def churn():
+    passes.clear()
+    for _ in range(30_000):
+        a = []; a.append(a)  # a cycle only the collector frees
+    return len(passes)
+before = churn()
+collect_rarely()
+print(os.environ["OPENBLAS_NUM_THREADS"], before, churn(), gc.get_threshold()[0] == COMMAND_GC_THRESHOLD)
+"""
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True
+    ).stdout.split()
+    assert out[0] == "1"
+    assert int(out[1]) >= 30 and int(out[2]) <= 1 and out[3] == "True", out
+    env["OPENBLAS_NUM_THREADS"] = "2"  # the user's setting stands
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True
+    ).stdout.split()
+    assert out[0] == "2"

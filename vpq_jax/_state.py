@@ -13,6 +13,8 @@
   no other object can have one of those ids, so a key never names someone else's values.
   At most ``limit`` entries; registering one more drops the oldest (first in, first out),
   whose token is then unknown until its objects are registered again.
+- `collect_rarely`: the cyclic collector's thresholds for a process that is one ``vpq``
+  command.
 - `gc_paused`: Python's cyclic garbage collector off for a while (JAX registers a callback
   on every collection that waits while XLA compiles, so a collection in the foreground
   stalls until a background compilation ends). The pauses are counted: the collector
@@ -111,6 +113,22 @@ class Tokens(Generic[V]):
 
     def __len__(self) -> int:
         return len(self._values)
+
+
+# A ``vpq`` command's process collects cycles once this many more container objects have
+# been made than freed (Python's default: 700). Measured on a cold `vpq best-view lucy.obj`:
+# the collector's passes took 0.51 s by default (489 of generation 0, 45 of 1, 4 full ones
+# over the heap of jax, optimistix, trimesh and matplotlib: 0.33 s), 0.17 s in 3 passes
+# with this threshold. vpq_jax's large arrays are not held in cycles: what the collector
+# would free late is small objects (JAX's traces, matplotlib's artists).
+COMMAND_GC_THRESHOLD = 100_000
+
+
+def collect_rarely() -> None:
+    """The cyclic collector of a process that is one ``vpq`` command: the first
+    generation after `COMMAND_GC_THRESHOLD` allocations, each older one after 50 passes of
+    the one below (the defaults: 700, 10, 10)."""
+    gc.set_threshold(COMMAND_GC_THRESHOLD, 50, 50)
 
 
 class _GcPause:

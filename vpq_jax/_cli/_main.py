@@ -21,6 +21,7 @@ from typing import NoReturn
 
 from .._internal import hard_exit
 from .._memory import return_large_frees
+from .._state import collect_rarely
 from . import (
     _batch,
     _best_view,
@@ -54,8 +55,9 @@ class _UsageError(Exception):
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``vpq`` command with ``argv`` (``sys.argv[1:]`` by default); return the exit
     code: 0 on success, 2 on bad input, 130 after Ctrl-C, 143 after SIGTERM."""
-    if argv is None:  # the process is the command's (`_memory.return_large_frees`)
-        return_large_frees()
+    if argv is None:  # the process is the command's (`_memory.return_large_frees`,
+        return_large_frees()  # `_state.collect_rarely`)
+        collect_rarely()
     with signals() as state:
         try:
             return _main(argv)

@@ -65,6 +65,45 @@ def test_fast_atan2_matches_numpy():
     assert np.max(np.abs(got - ref)) < 1e-6
 
 
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_face_table_rows_are_those_of_numpy(scene_mesh, dtype):
+    """`FaceTable.build` (a numba pass) against its definition in numpy float64, rounded
+    to ``dtype``: bit for bit in float32, to an ulp in float64 (numpy's einsum adds the
+    three products of N . v0 in another order); with a degenerate face, and the faces in
+    a given order."""
+    from vpq_jax._soft._solid_angle import FaceTable
+
+    tm = trimesh.util.concatenate([scene_mesh.to_trimesh(), trimesh.Trimesh(
+        [[0, 0, 0], [1, 1, 1], [2, 2, 2]], [[0, 1, 2]])])  # fmt: skip
+    with pytest.warns(vq.DegenerateFacesWarning):
+        mesh = vq.load_mesh(tm)
+    idx = np.arange(mesh.num_faces)[::-1]
+    table = FaceTable.build(mesh, dtype, idx)
+    t = (mesh.vertices[mesh.faces[idx]] - mesh.center) / mesh.radius
+    v0, v1, v2 = t[:, 0], t[:, 1], t[:, 2]
+    n = np.cross(v1 - v0, v2 - v0)
+    n[mesh.degenerate[idx]] = 0.0
+    half = 0.5 * np.linalg.norm(n, axis=1)
+    c = t.mean(axis=1)
+    want = {
+        "v": t.reshape(-1, 9).T,
+        "n": n.T,
+        "inv_nn": np.where(half > 0, 1.0 / np.where(half > 0, half, 1.0), 0.0),
+        "d": np.einsum("ij,ij->i", n, v0),
+        "sq": np.stack([(v0 * v0).sum(1), (v1 * v1).sum(1), (v2 * v2).sum(1)]),
+        "dots": np.stack([(v0 * v1).sum(1), (v0 * v2).sum(1), (v1 * v2).sum(1)]),
+        "c": c.T,
+        "csq": (c * c).sum(1),
+    }
+    assert mesh.degenerate[idx].any() and table.inv_nn.dtype == dtype
+    for name, ref in want.items():
+        got = np.asarray(getattr(table, name))
+        if dtype == np.float32:
+            np.testing.assert_array_equal(got, ref.astype(np.float32), err_msg=name)
+        else:
+            np.testing.assert_allclose(got, ref, rtol=4e-16, atol=1e-300, err_msg=name)
+
+
 @pytest.mark.parametrize("name", ["sphere_mesh", "scene_mesh"])
 def test_jitted_vmapped_batch_matches_numpy_float64(name, request):
     mesh = request.getfixturevalue(name)

@@ -77,25 +77,21 @@ class FaceTable(eqx.Module):
 
     @staticmethod
     def build(mesh: Mesh, dtype=jnp.float32, faces: np.ndarray | None = None) -> FaceTable:
-        """Rows of the faces ``faces`` (indices; all by default), in that order."""
-        idx = np.arange(mesh.num_faces) if faces is None else np.asarray(faces)
-        t = (mesh.vertices[mesh.faces[idx]] - mesh.center) / mesh.radius  # (F, 3, 3), float64
-        v0, v1, v2 = t[:, 0], t[:, 1], t[:, 2]
-        n = np.cross(v1 - v0, v2 - v0)
-        n[mesh.degenerate[idx]] = 0.0
-        c = t.mean(axis=1)
-        rows = {
-            "v": t.reshape(-1, 9).T,
-            "n": n.T,
-            "inv_nn": _safe_inverse(0.5 * np.linalg.norm(n, axis=1)),
-            "d": np.einsum("ij,ij->i", n, v0),
-            "sq": np.stack([(v0 * v0).sum(1), (v1 * v1).sum(1), (v2 * v2).sum(1)]),
-            "dots": np.stack([(v0 * v1).sum(1), (v0 * v2).sum(1), (v1 * v2).sum(1)]),
-            "c": c.T,
-            "csq": (c * c).sum(1),
-        }
-        arrays = {k: jnp.asarray(np.ascontiguousarray(x), dtype) for k, x in rows.items()}
-        return FaceTable(**arrays)
+        """Rows of the faces ``faces`` (indices; all by default), in that order: computed
+        in float64 from the triangle t = (v - center) / radius and rounded once to
+        ``dtype`` (`_solid_angle_numba.face_rows`, one pass over the faces)."""
+        from ._solid_angle_numba import ROWS, face_rows
+
+        idx = np.arange(mesh.num_faces) if faces is None else np.asarray(faces, np.int64)
+        out = np.empty((sum(k for _, k in ROWS), len(idx)), np.dtype(dtype))
+        face_rows(
+            mesh.vertices, mesh.faces, idx, mesh.degenerate, mesh.center, float(mesh.radius), out
+        )
+        rows, r = {}, 0
+        for name, k in ROWS:
+            rows[name] = jnp.asarray(out[r] if k == 1 else out[r : r + k], dtype)
+            r += k
+        return FaceTable(**rows)
 
 
 # atan(t) = t + t^3 Q(t^2) on [-1, 1]: Q fitted here (weighted least squares towards minimax
@@ -135,10 +131,6 @@ def atan2(y: Array, x: Array) -> Array:
     a = _atan_unit(jnp.where(ok, y / jnp.where(ok, dd, 1.0), 0.0))
     half_pi = jnp.where(y < 0, -jnp.pi / 2, jnp.pi / 2)
     return 2.0 * jnp.where(x < 0, half_pi - a, a)
-
-
-def _safe_inverse(x: np.ndarray) -> np.ndarray:
-    return np.where(x > 0, 1.0 / np.where(x > 0, x, 1.0), 0.0)
 
 
 def smooth_abs(x: Array, inv_delta: Array) -> Array:

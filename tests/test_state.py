@@ -141,7 +141,9 @@ def churn():
     return len(passes)
 before = churn()
 collect_rarely()
-print(os.environ["OPENBLAS_NUM_THREADS"], before, churn(), gc.get_threshold()[0] == COMMAND_GC_THRESHOLD)
+after = churn()
+tuned = gc.get_threshold()[0] == COMMAND_GC_THRESHOLD
+print(os.environ["OPENBLAS_NUM_THREADS"], before, after, tuned)
 """
     env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
     out = subprocess.run(

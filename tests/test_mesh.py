@@ -668,3 +668,24 @@ def test_cli_reports_bad_meshes_in_one_line(tmp_path, capsys, text, pattern):
     assert len(lines) == 1 and lines[0].startswith("vpq: error: "), captured.err
     assert re.search(pattern, lines[0]), lines[0]
     assert captured.out == ""
+
+
+def test_face_frames_are_numpys_bit_for_bit() -> None:
+    """`_mesh._face_frames` (a numba pass) against np.cross, np.linalg.norm and np.mean on
+    the (faces, 3, 3) triangles, the definition it replaces: the same bits (the mesh's
+    normals, areas and centroids follow from them), with a degenerate face and an unused
+    vertex at NaN."""
+    from vpq_jax._geometry._mesh import _face_frames
+
+    rng = np.random.default_rng(11)
+    local = rng.normal(size=(50, 3)) * np.exp(rng.normal(size=(50, 1)))
+    local[49] = np.nan  # unused
+    faces = rng.integers(0, 49, size=(300, 3))
+    faces[0] = [3, 3, 7]
+    cross, norm, mean = _face_frames(local, faces)
+    tri = local[faces]
+    want = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    np.testing.assert_array_equal(cross, want)
+    np.testing.assert_array_equal(norm, np.linalg.norm(want, axis=1))
+    np.testing.assert_array_equal(mean, tri.mean(axis=1))
+    assert norm[0] == 0.0

@@ -243,9 +243,7 @@ def _build(v: np.ndarray, f: np.ndarray, name: str, warn: bool) -> Mesh:
     # radius), where it is O(1) whatever the mesh's scale and position
     with np.errstate(over="ignore", invalid="ignore"):  # unused vertices may be inf/NaN
         local = (v - center) / radius
-    tri = local[f]
-    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    norm = np.linalg.norm(cross, axis=1)
+    cross, norm, mean = _face_frames(local, f)
     degenerate = 0.5 * norm <= tol.degenerate_area
     unit_areas = np.where(degenerate, 0.0, 0.5 * norm)
     normals = np.where(degenerate[:, None], 0.0, cross / np.where(norm > 0, norm, 1.0)[:, None])
@@ -261,10 +259,23 @@ def _build(v: np.ndarray, f: np.ndarray, name: str, warn: bool) -> Mesh:
         )
     areas = unit_areas * radius**2  # finite and normal: radius is in range
     fractions = unit_areas / unit_areas.sum()
-    centroids = center + radius * tri.mean(axis=1)
+    centroids = center + radius * mean
     for arr in (v, f, areas, fractions, normals, degenerate, center, centroids):
         arr.setflags(write=False)
     return Mesh(v, f, areas, normals, centroids, center, float(radius), degenerate, fractions, name)
+
+
+def _face_frames(
+    local: Float[np.ndarray, "verts 3"], faces: Int[np.ndarray, "faces 3"]
+) -> tuple[Float[np.ndarray, "faces 3"], Float[np.ndarray, " faces"], Float[np.ndarray, "faces 3"]]:
+    """Each face's (t1 - t0) x (t2 - t0), its length and the corners' mean, t_k its corners
+    in ``local`` (`_mesh_numba.face_frames`)."""
+    from ._mesh_numba import face_frames
+
+    n = len(faces)
+    cross, norm, mean = np.empty((n, 3)), np.empty(n), np.empty((n, 3))
+    face_frames(np.ascontiguousarray(local), np.ascontiguousarray(faces), cross, norm, mean)
+    return cross, norm, mean
 
 
 def check_frame(mesh: Mesh, dtype: Any, what: str) -> None:

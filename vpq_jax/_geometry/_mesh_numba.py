@@ -1,0 +1,23 @@
+"""The numba code of `vpq_jax._geometry._mesh`: each face's edge cross product, its length
+and its corners' mean, in one pass over the faces (no (faces, 3, 3) temporaries).
+Module-level functions, so that numba caches the compiled code on disk."""
+
+import numba as nb
+import numpy as np
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def face_frames(local, faces, cross, norm, mean):
+    """For face f with corners t_k = ``local[faces[f, k]]``: ``cross[f]`` = (t1 - t0) x
+    (t2 - t0), ``norm[f]`` = its length and ``mean[f]`` = (t0 + t1 + t2) / 3. In float64,
+    sums of three terms from the first, as numpy's np.cross, np.linalg.norm and np.mean
+    compute them (the same bits: `tests/test_mesh.py` checks them); no fastmath."""
+    for f in range(len(faces)):
+        a, b, c = local[faces[f, 0]], local[faces[f, 1]], local[faces[f, 2]]
+        u0, u1, u2 = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+        w0, w1, w2 = c[0] - a[0], c[1] - a[1], c[2] - a[2]
+        x, y, z = u1 * w2 - u2 * w1, u2 * w0 - u0 * w2, u0 * w1 - u1 * w0
+        cross[f, 0], cross[f, 1], cross[f, 2] = x, y, z
+        norm[f] = np.sqrt(x * x + y * y + z * z)
+        for j in range(3):
+            mean[f, j] = (a[j] + b[j] + c[j]) / 3.0

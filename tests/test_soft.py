@@ -104,6 +104,16 @@ def test_face_table_rows_are_those_of_numpy(scene_mesh, dtype):
             np.testing.assert_allclose(got, ref, rtol=4e-16, atol=1e-300, err_msg=name)
 
 
+def test_face_extents_are_those_of_numpy(scene_mesh):
+    """`face_extents` (a numba pass; it splits faces between the exact and the point
+    form) against its numpy definition, bit for bit."""
+    from vpq_jax._soft._solid_angle import face_extents
+
+    m = scene_mesh
+    want = np.linalg.norm(m.triangles - m.centroids[:, None, :], axis=2).max(axis=1)
+    np.testing.assert_array_equal(face_extents(m), want / m.radius)
+
+
 @pytest.mark.parametrize("name", ["sphere_mesh", "scene_mesh"])
 def test_jitted_vmapped_batch_matches_numpy_float64(name, request):
     mesh = request.getfixturevalue(name)

@@ -40,9 +40,13 @@ AUTO_EXACT_EXTENT = 0.02
 
 
 def face_extents(mesh: Mesh) -> Float[np.ndarray, " faces"]:
-    """Largest centroid-to-vertex distance of each face, in bounding radii."""
-    r = np.linalg.norm(mesh.triangles - mesh.centroids[:, None, :], axis=2).max(axis=1)
-    return r / mesh.radius
+    """Largest centroid-to-vertex distance of each face, in bounding radii
+    (`_solid_angle_numba.face_extents`)."""
+    from ._solid_angle_numba import face_extents as kernel
+
+    out = np.empty(mesh.num_faces)
+    kernel(mesh.vertices, mesh.faces, mesh.centroids, float(mesh.radius), out)
+    return out
 
 
 def split_faces(mesh: Mesh, form: str) -> tuple[np.ndarray, np.ndarray]:

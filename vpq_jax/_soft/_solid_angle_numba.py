@@ -47,3 +47,17 @@ def face_rows(vertices, faces, idx, degenerate, center, radius, out):
         c2 = (t[0, 2] + t[1, 2] + t[2, 2]) / 3.0
         out[20, col], out[21, col], out[22, col] = c0, c1, c2
         out[23, col] = c0 * c0 + c1 * c1 + c2 * c2
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def face_extents(vertices, faces, centroids, radius, out):
+    """Into ``out[f]``: face f's largest corner-to-centroid distance over ``radius`` (the
+    float64 operations of np.linalg.norm on the corners minus the centroid, then the
+    maximum and the division)."""
+    for f in range(len(faces)):
+        r = 0.0
+        for k in range(3):
+            v = vertices[faces[f, k]]
+            d0, d1, d2 = v[0] - centroids[f, 0], v[1] - centroids[f, 1], v[2] - centroids[f, 2]
+            r = max(r, np.sqrt(d0 * d0 + d1 * d1 + d2 * d2))
+        out[f] = r / radius

@@ -112,12 +112,14 @@ def sphere_points_bytes(n: int) -> int:
 # per casting thread, a chunk of at most `RAY_CHUNK` rays (40 B a ray, and ~50 B more in
 # the ray caster's own copy, measured); while the points are
 # sampled, their triangles and barycentric coordinates (`POINT_SAMPLING_BYTES`). Per face:
-# the builder's tables (64 B). Per sample view, its direction and order (48 B).
+# the builder's tables (64 B) and the model's face tables (`FaceTable`: 24 rows, 192 B in
+# float64, the worst case; its JAX arrays take the numpy buffer of `face_rows` without a
+# copy). Per sample view, its direction and order (48 B).
 MASK_BYTES = 2  # per face and sample view, open mesh
 POINT_BYTES = 32
 RAY_BYTES = 96
 POINT_SAMPLING_BYTES = 240
-BUILD_FACE_BYTES = 64
+BUILD_FACE_BYTES = 64 + 192
 RAY_CHUNK = 1 << 16  # rays a thread of `_soft._masks` casts at once
 
 

@@ -5,18 +5,17 @@ the compiled code on disk."""
 import numba as nb
 import numpy as np
 
+from .._geometry._mesh_numba import edge_cross
+
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")  # x / 0: inf or nan, no raise
 def altitudes(vpos, corner, out):
     """Into ``out[f, k]``: triangle f's (corners ``vpos[corner[f]]``) altitude from corner
     k, twice its area over the length of the edge opposite k; 0 where that is not finite
     (a degenerate triangle). In float64, without fastmath: the bits of the same operations
-    in numpy (``np.cross``, ``np.linalg.norm``), which `tests/test_raycast.py` checks."""
+    in numpy (``np.cross``, ``np.linalg.norm``), which `tests/test_exact.py` checks."""
     for f in range(len(corner)):
-        a, b, c = vpos[corner[f, 0]], vpos[corner[f, 1]], vpos[corner[f, 2]]
-        u0, u1, u2 = b[0] - a[0], b[1] - a[1], b[2] - a[2]
-        v0, v1, v2 = c[0] - a[0], c[1] - a[1], c[2] - a[2]
-        x, y, z = u1 * v2 - u2 * v1, u2 * v0 - u0 * v2, u0 * v1 - u1 * v0
+        x, y, z = edge_cross(vpos[corner[f, 0]], vpos[corner[f, 1]], vpos[corner[f, 2]])
         twice_area = np.sqrt(x * x + y * y + z * z)
         for k in range(3):
             p, q = vpos[corner[f, (k + 2) % 3]], vpos[corner[f, (k + 1) % 3]]

@@ -1,9 +1,20 @@
 """The numba code of `vpq_jax._geometry._mesh`: each face's edge cross product, its length
-and its corners' mean, in one pass over the faces (no (faces, 3, 3) temporaries).
-Module-level functions, so that numba caches the compiled code on disk."""
+and its corners' mean, in one pass over the faces (no (faces, 3, 3) temporaries); and
+`edge_cross`, that cross product of one triangle, which the other per-face kernels
+(`_exact._raycast_numba`, `_soft._solid_angle_numba`) inline. Module-level functions, so
+that numba caches the compiled code on disk."""
 
 import numba as nb
 import numpy as np
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def edge_cross(a, b, c):
+    """(b - a) x (c - a) of the points ``a``, ``b``, ``c`` (3-vectors), in the operations
+    and order of np.cross."""
+    u0, u1, u2 = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+    w0, w1, w2 = c[0] - a[0], c[1] - a[1], c[2] - a[2]
+    return u1 * w2 - u2 * w1, u2 * w0 - u0 * w2, u0 * w1 - u1 * w0
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -14,9 +25,7 @@ def face_frames(local, faces, cross, norm, mean):
     compute them (the same bits: `tests/test_mesh.py` checks them); no fastmath."""
     for f in range(len(faces)):
         a, b, c = local[faces[f, 0]], local[faces[f, 1]], local[faces[f, 2]]
-        u0, u1, u2 = b[0] - a[0], b[1] - a[1], b[2] - a[2]
-        w0, w1, w2 = c[0] - a[0], c[1] - a[1], c[2] - a[2]
-        x, y, z = u1 * w2 - u2 * w1, u2 * w0 - u0 * w2, u0 * w1 - u1 * w0
+        x, y, z = edge_cross(a, b, c)
         cross[f, 0], cross[f, 1], cross[f, 2] = x, y, z
         norm[f] = np.sqrt(x * x + y * y + z * z)
         for j in range(3):

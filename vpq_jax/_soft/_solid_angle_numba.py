@@ -5,6 +5,8 @@ caches the compiled code on disk."""
 import numba as nb
 import numpy as np
 
+from .._geometry._mesh_numba import edge_cross
+
 # the rows of `face_rows`'s output, in order: `FaceTable`'s fields and their row counts
 ROWS = (("v", 9), ("n", 3), ("inv_nn", 1), ("d", 1), ("sq", 3), ("dots", 3), ("c", 3), ("csq", 1))
 
@@ -25,9 +27,7 @@ def face_rows(vertices, faces, idx, degenerate, center, radius, out):
         for k in range(3):
             for j in range(3):
                 t[k, j] = (vertices[faces[f, k], j] - center[j]) / radius
-        u0, u1, u2 = t[1, 0] - t[0, 0], t[1, 1] - t[0, 1], t[1, 2] - t[0, 2]
-        w0, w1, w2 = t[2, 0] - t[0, 0], t[2, 1] - t[0, 1], t[2, 2] - t[0, 2]
-        n0, n1, n2 = u1 * w2 - u2 * w1, u2 * w0 - u0 * w2, u0 * w1 - u1 * w0
+        n0, n1, n2 = edge_cross(t[0], t[1], t[2])
         if degenerate[f]:
             n0, n1, n2 = 0.0, 0.0, 0.0
         for k in range(3):

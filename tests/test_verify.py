@@ -109,6 +109,28 @@ def test_occluding_scene_soft_agrees_with_exact(scene, scene_run):
     assert not _passes(broken, rho=0.95, entropy_rel=2e-2, kl_rel=3e-2)
 
 
+def test_small_mesh_search_model_keeps_its_accuracy(scene):
+    # A mesh of fewer than 1024 faces gets 8 points a face on average in the search model
+    # (`POINTS_PER_FACE`: 192 for this scene's 24, not 8192), and must still pass the
+    # issue's bar against the converged exact values (rho >= 0.98, regret <= 1 % of the
+    # range). Measured at 162 views: rho 0.998 / 0.992 (entropy / KL), regret 0 / 0;
+    # with 8192 points 0.999 / 0.994, 0 / 0.
+    from vpq_jax._search._best_view import _search_samples, build_model
+
+    most, first = _search_samples(scene)
+    assert vq.SoftModel.check(scene, samples=most, min_samples=first, corners=True)[1] == 192
+    model = build_model(scene)
+    report = vq.verify(scene, model=model, views=162, errors=False)
+    for k in ("entropy", "kl"):
+        assert report.stats[k]["rho"] >= 0.98, report.table()
+        assert report.stats[k]["regret_pct"] <= 1.0, report.table()
+    # the same bar fails without occlusion (every front face fully visible): measured
+    # rho 0.82 / 0.73
+    full = jnp.full_like(model.front_masks, 255)
+    broken = _broken_stats(model, scene, report, front_masks=full, back_masks=full)
+    assert min(broken[k]["rho"] for k in ("entropy", "kl")) < 0.98, broken
+
+
 def test_report_contents(ellipsoid, ellipsoid_run):
     _, report = ellipsoid_run
     assert (report.mesh, report.faces, report.views) == ("ellipsoid", ellipsoid.num_faces, 32)

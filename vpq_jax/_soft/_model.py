@@ -49,6 +49,18 @@ from ._occlusion import LEVELS, MaskBuilder, is_closed, sample_points
 from ._solid_angle import FaceTable, facing_back, signed_solid_angles, smooth_abs, split_faces
 
 DEFAULT_POINTS = 8192
+# With ``corners`` (the search model), a mesh of fewer than DEFAULT_POINTS / 8 faces gets
+# 8 points a face on average instead of the fixed density, so that its build scales with
+# it (`_point_count`). Measured against the converged exact values at 642 views (search
+# model, Spearman rho and exact regret % of range, entropy / KL, 8192 points -> 8 F): the
+# mug (524 faces) 0.998 / 0.996, 0.00 / 0.75 -> 0.998 / 0.996, 0.00 / 0.00, build
+# 0.29 -> 0.20 s; suzanne (968) 1.000 / 0.989, 0.00 / 1.32 -> 1.000 / 0.989, 0.00 / 1.19;
+# trimesh's teapot (894) 1.000 / 0.989, 1.05 / 0.86 -> 1.000 / 0.987, 2.50 / 0.86;
+# wallhole (66) 0.996 / 0.995, 0.89 / 1.23 -> 0.997 / 0.996, 0.89 / 1.23; not_convex (96)
+# 1.000 / 0.999, 0.00 / 0.00 -> 0.992 / 0.995, 0.35 / 0.60; two_objects (16) 0.980 /
+# 0.980, 1.13 / 1.13 -> the same. At 4 F (2048 points on the mug) the mug's refinement
+# went on to 1284 views and its entropy regret to 3.0 %.
+POINTS_PER_FACE = 8
 RAY_BUDGET = 130_000_000  # default samples x max(faces, points)
 
 
@@ -146,7 +158,9 @@ class SoftModel(eqx.Module):
                 between 642 and 2562 (1300 for lucy, 100k faces). Accuracy, build time and mask
                 memory (M x F bytes per face side) grow with M.
             points: surface sample points for the masks (default max(F, 8192)), one per
-                face at least, the rest area-weighted; with ``corners``, a density (8192).
+                face at least, the rest area-weighted; with ``corners``, a density
+                (default 8192, or 8 F on a mesh of fewer faces than 1024:
+                `POINTS_PER_FACE`).
             k: sample directions interpolated per eye (default `_backend._layout.K` = 6,
                 the number the host backend's kernels interpolate).
             kappa: von Mises-Fisher concentration; default 2 / s^2 with s the mean
@@ -442,10 +456,12 @@ def _point_count(mesh: Mesh, points: int | None, corners: bool = False) -> int:
     """The masks' points: ``points``, or by default max(F, `DEFAULT_POINTS`); with
     ``corners``, `DEFAULT_POINTS` (lucy: 21.5k points, most of them corners; measured
     against F / 2, 29k points: the same rho and regret to the fourth digit on lucy,
-    armadillo, the bunny and the chair)."""
+    armadillo, the bunny and the chair), or `POINTS_PER_FACE` F if that is fewer."""
     if points is not None:
         return int(points)
-    return DEFAULT_POINTS if corners else max(mesh.num_faces, DEFAULT_POINTS)
+    if corners:
+        return min(DEFAULT_POINTS, POINTS_PER_FACE * mesh.num_faces)
+    return max(mesh.num_faces, DEFAULT_POINTS)
 
 
 # `_refine` stops where a model of n sample views ranks the n / 2 sample eyes it added as

@@ -156,3 +156,30 @@ print(os.environ["OPENBLAS_NUM_THREADS"], before, after, tuned)
         [sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True
     ).stdout.split()
     assert out[0] == "2"
+
+
+def test_a_finished_vpq_process_ends_without_the_teardown() -> None:
+    """``main`` run as the process's command (no ``argv``) ends the process itself once
+    stdout and stderr are flushed (`_main._flushed`): an atexit handler never runs, the
+    line after ``main()`` is never reached, and the JSON it printed into a pipe arrives
+    whole, with the command's exit status (0, and 2 for bad input)."""
+    import json
+    import subprocess
+    import sys
+
+    code = """
+import atexit, sys
+atexit.register(lambda: print("teardown ran", file=sys.stderr))
+sys.argv = ["vpq", "measure", "demo:blocks", "--eye=3,1,2", "--resolution", "64"] + sys.argv[1:]
+from vpq_jax._cli._main import main
+main()
+print("after main")
+"""
+    run = [sys.executable, "-c", code]
+    out = subprocess.run([*run, "--json"], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert "teardown ran" not in out.stderr and "after main" not in out.stdout
+    assert json.loads(out.stdout)["entropy"] > 0
+    bad = subprocess.run([*run, "--fov", "-1"], capture_output=True, text=True, timeout=300)
+    assert bad.returncode == 2 and bad.stderr.startswith("vpq: error:"), bad.stderr
+    assert "teardown ran" not in bad.stderr

@@ -60,17 +60,33 @@ def main(argv: Sequence[str] | None = None) -> int:
         collect_rarely()
     with signals() as state:
         try:
-            return _main(argv)
+            code = _main(argv)
         except KeyboardInterrupt:  # Ctrl-C, or SIGTERM, wherever it arrives
             code = _interrupted(state.terminated)
     if argv is None:
-        # The process ends here (the `vpq` script, `python -m vpq_jax._cli`), its clean-up
-        # done. An interrupted jit call can leave XLA compiling in a thread of its own, and
-        # the interpreter's teardown then destroys the JAX client under it (a segmentation
-        # fault, seen 1 run in 8): end without the teardown.
+        # The process ends here (the `vpq` script, `python -m vpq_jax._cli`), its outputs
+        # in place and its clean-up done, so it ends without the interpreter's teardown:
+        # - an interrupted jit call can leave XLA compiling in a thread of its own, and
+        #   the teardown then destroys the JAX client under it (a segmentation fault,
+        #   seen 1 run in 8);
+        # - after a finished command the teardown (the cyclic collector over the heap of
+        #   jax, trimesh and matplotlib, then XLA's and MLIR's contexts destroyed) took
+        #   1.1-1.35 s of a cold `vpq best-view lucy.obj`.
+        hard_exit(_flushed(code))
+    return code
+
+
+def _flushed(code: int) -> int:
+    """Flush stdout and stderr; ``code``, or 120 (as the interpreter's own teardown
+    reports it) if stdout could not take what was written to it (a closed pipe)."""
+    try:
         sys.stdout.flush()
+    except OSError:
+        code = code or 120
+    try:
         sys.stderr.flush()
-        hard_exit(code)
+    except OSError:
+        pass
     return code
 
 

@@ -183,3 +183,31 @@ print("after main")
     bad = subprocess.run([*run, "--fov", "-1"], capture_output=True, text=True, timeout=300)
     assert bad.returncode == 2 and bad.stderr.startswith("vpq: error:"), bad.stderr
     assert "teardown ran" not in bad.stderr
+
+
+def test_pyplot_imports_in_the_background_on_agg() -> None:
+    """`_plot._common.import_in_background` (what ``vpq best-view`` starts once its model
+    is built) loads pyplot on the Agg backend in a thread of its own, the foreground
+    importing nothing of matplotlib, from a fresh process."""
+    import subprocess
+    import sys
+
+    code = """
+import sys, threading, time
+from vpq_jax._plot._common import import_in_background
+assert "matplotlib" not in sys.modules
+import_in_background()
+names = [t.name for t in threading.enumerate()]
+def loading():
+    return any(t.name == "vpq-pyplot" for t in threading.enumerate())
+for _ in range(600):
+    if "matplotlib.lines" in sys.modules and not loading():
+        break
+    time.sleep(0.05)
+import matplotlib
+print("vpq-pyplot" in names, "matplotlib.pyplot" in sys.modules, matplotlib.get_backend().lower())
+"""
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120
+    ).stdout.split()
+    assert out == ["True", "True", "agg"], out

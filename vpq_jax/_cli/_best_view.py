@@ -50,10 +50,20 @@ def best_view(mesh, args: argparse.Namespace, model, tmp: str, shared: dict) -> 
     import vpq_jax
 
     from .._exact._render import save_image, shade
+    from .._plot._common import import_in_background
     from .._plot._views import plot_search
 
     names = ["build"] * (model is None) + ["starts", "optimise", "rescore"]
     stages = Stages(f"{mesh.name}: best view", names, not args.quiet)
+
+    def progress(stage: str) -> None:
+        # the build's casting threads are done with both cores: the imports the pictures
+        # need overlap with the search and the re-score (the pictures stage of a cold
+        # lucy best view: 0.90-1.25 s -> 0.66-0.72 s, the stages before it ~0.2 s slower)
+        if stage == "starts":
+            import_in_background()
+        stages(stage)
+
     try:
         res = vpq_jax.best_view(
             mesh,
@@ -62,7 +72,7 @@ def best_view(mesh, args: argparse.Namespace, model, tmp: str, shared: dict) -> 
             distance=args.distance,
             model=model,
             resolution=args.resolution,
-            progress=stages,
+            progress=progress,
         )
     finally:
         stages.close()

@@ -28,6 +28,20 @@ def pyplot():
     return plt
 
 
+def import_in_background() -> None:
+    """Import `pyplot` (and the artists the pictures use) in a daemon thread, so that a
+    command which draws at its end finds them loaded (about 0.5 s of imports, done while
+    the foreground waits for XLA or Embree). A foreground import of them meanwhile waits
+    for this one (Python's per-module import locks)."""
+    import threading
+
+    def load() -> None:
+        pyplot()
+        import matplotlib.lines  # noqa: F401
+
+    threading.Thread(target=load, name="vpq-pyplot", daemon=True).start()
+
+
 def unit(v: np.ndarray) -> np.ndarray:
     """``v`` (..., 3) as float64 unit vectors."""
     v = np.asarray(v, np.float64)

@@ -135,11 +135,16 @@ def test_adaptive_masks_cast_fewer_rays_and_agree(closed_mesh: bool) -> None:
     f_all, b_all, s_all = _build(*args, "all")
     f_ad, b_ad, s_ad = _build(*args, "adaptive")
     assert s_ad.pairs == s_all.pairs
-    assert s_ad.rays < 0.8 * s_all.rays, (s_ad.rays, s_all.rays)
+    assert s_ad.rays < 0.6 * s_all.rays, (s_ad.rays, s_all.rays)  # measured: 0.47, 0.45
+    # Measured (torus, scene), with the grazing guard band at half the fill's
+    # (`_masks.CAST_BAND`): 1.4 %, 1.3 % of the entries differ from casting every ray,
+    # by 0.10, 0.11 levels of 255 on average; at the whole band 0.03 %, 0.14 % and 0.05,
+    # 0.07 levels; without the band 4.0 %, 1.6 % and 0.24, 0.12 levels.
     wrong = np.mean(f_ad != f_all)
-    assert wrong < 0.01, wrong  # measured: 0.03-0.3 % of entries on lucy
+    assert wrong < 0.025, wrong
+    assert np.abs(f_ad.astype(int) - f_all).mean() < 0.2
     if not closed:
-        assert np.mean(b_ad != b_all) < 0.01
+        assert np.mean(b_ad != b_all) < 0.025
 
 
 def test_coarse_to_fine_order_and_levels() -> None:

@@ -8,7 +8,7 @@ In a later level a point casts only where its neighbouring, already decided samp
 disagree: if the `NEIGHBOURS` nearest of them all see the same side of its face as this
 view and agree on whether the point sees them, the point takes that answer without a
 ray (``rays="adaptive"``; ``rays="all"`` casts every ray). Eyes that graze a face (within
-the band the grazing fill reads) always cast. Visibility changes where an
+half the band the grazing fill reads, `CAST_BAND`) always cast. Visibility changes where an
 occluder's silhouette crosses the point's sky; a level's neighbours are spread at most its
 spacing apart, so only occluders narrower than that spacing on the point's sky can be
 missed (measured: `bench/soft_accuracy.py`, and the fraction of wrong entries against
@@ -47,6 +47,17 @@ NEIGHBOURS = 3  # decided sample views a point's answer is inferred from (at mos
 COARSE_MIN = 80
 COARSE_RAYS = 8_000_000
 COARSE_FLOOR = 20
+
+
+# A point always casts from an eye within this fraction of the band its level's grazing
+# fill reads (`cast`). Over the eight meshes of bench/soft_accuracy.py, the search model's
+# rho and regret against the converged exact values were those of the whole band (1) to
+# the third decimal at 0.5, with 16-26 % fewer rays (lucy 4.24 -> 3.56 M, the bunny 3.66
+# -> 2.93 M, the testscene 4.44 -> 3.27 M); at 0 too on the chair, the knot and the
+# testscene, the most sensitive ones. Half keeps a guard band at the silhouette, where
+# visibility is ragged (an earlier build, with the final model's band at every level,
+# had the chair's KL regret at 2.3 %).
+CAST_BAND = 0.5
 
 
 def coarse_min(points: int) -> int:
@@ -175,7 +186,9 @@ class MaskBuild:
 
     def cast(self, lo: int, hi: int, reach: float) -> None:
         """Decide rows ``lo:hi`` (one level: rows before ``lo`` are decided); eyes within
-        ``reach`` of a face's silhouette always cast."""
+        `CAST_BAND` ``reach`` of a point's silhouette always cast (``reach``: the band the
+        level's grazing fill reads)."""
+        margin = CAST_BAND * reach
         known = lo if self.rays == "adaptive" else 0
         k = min(NEIGHBOURS, known)
         dirs, eyes = self.dirs, self.eyes
@@ -187,7 +200,7 @@ class MaskBuild:
 
         def one(j: int) -> tuple[int, int]:
             rows = near[j - lo]
-            return self.builder.view(j, eyes[j], eyes[rows], rows, reach)
+            return self.builder.view(j, eyes[j], eyes[rows], rows, margin)
 
         for n, pairs in self.pool.map(one, range(lo, hi)):
             self.stats.rays += n

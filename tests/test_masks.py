@@ -8,7 +8,7 @@ import pytest
 import trimesh
 
 import vpq_jax as vq
-from vpq_jax._soft import _masks
+from vpq_jax._soft import _mask_kernels, _masks
 from vpq_jax._soft._model import sample_directions
 from vpq_jax._soft._occlusion import LEVELS, MaskBuilder, is_closed
 
@@ -285,3 +285,32 @@ def test_unique_rows_is_numpys_unique_by_rows() -> None:
     ints = rng.integers(0, 50, size=(300, 3))
     np.testing.assert_array_equal(unique_rows(ints)[0], np.unique(ints, axis=0))
     assert unique_rows(np.zeros((0, 3)))[0].shape == (0, 3)
+
+
+def test_corner_normals_are_numpys_sums() -> None:
+    """`_mask_kernels.corner_normals` against its numpy definition (np.bincount of area x
+    normal over the faces' corners, corner 0 of every face first), bit for bit, with a
+    vertex whose faces cancel (NaN)."""
+    rng = np.random.default_rng(3)
+    at = rng.integers(0, 40, size=(300, 3))
+    at[0] = [5, 6, 7]
+    at[1] = [5, 8, 9]  # vertex 5: two opposite faces of equal area, and nothing else
+    at[2:][np.isin(at[2:], [5])] = 10
+    normals = rng.normal(size=(300, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    normals[1] = -normals[0]
+    areas = rng.random(300)
+    areas[1] = areas[0]
+    faces = np.arange(300)
+    cover = np.unique(at)
+    weighted = normals * areas[:, None]
+    flat, w = at.T.reshape(-1), np.tile(weighted, (3, 1))
+    n = np.stack([np.bincount(flat, weights=w[:, c], minlength=41) for c in range(3)], 1)
+    n = n[cover]
+    norm = np.linalg.norm(n, axis=1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        want = np.where(norm > 0, n / norm, np.nan)
+    got = np.empty((len(cover), 3))
+    _mask_kernels.corner_normals(at, normals, areas, faces, cover, got)
+    assert np.isnan(got[cover == 5]).all()
+    np.testing.assert_array_equal(got, want)

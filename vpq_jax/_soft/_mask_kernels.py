@@ -224,6 +224,28 @@ def cover_corners(corner, faces, first, incident):
 
 
 @nb.njit(**JIT)
+def corner_normals(at, normals, areas, faces, cover, out):
+    """Into ``out[i]``: the unit sum of area x normal of the faces ``faces`` (rows of
+    ``at``: their three merged vertices; ``normals``, ``areas`` by face) at the vertex
+    ``cover[i]``, NaN where they cancel. Summed as np.bincount sums them, corner 0 of
+    every face in order, then corner 1, then corner 2 (the same bits as that numpy
+    form: tests/test_masks.py)."""
+    acc = np.zeros((int(at.max()) + 1 if len(at) else 0, 3))
+    for k in range(3):
+        for i in range(len(faces)):
+            f, v = faces[i], at[i, k]
+            for c in range(3):
+                acc[v, c] += normals[f, c] * areas[f]
+    for i in range(len(cover)):
+        x, y, z = acc[cover[i], 0], acc[cover[i], 1], acc[cover[i], 2]
+        norm = np.sqrt(x * x + y * y + z * z)
+        if norm > 0:
+            out[i, 0], out[i, 1], out[i, 2] = x / norm, y / norm, z / norm
+        else:
+            out[i, 0] = out[i, 1] = out[i, 2] = np.nan
+
+
+@nb.njit(**JIT)
 def farthest_order(dirs):
     """Greedy farthest-point order of the unit vectors ``dirs`` from ``dirs[0]``: each
     next one is the farthest (least cosine) from those before it (first of ties)."""

@@ -274,7 +274,8 @@ def mask_points(
         pts, owner = sample_points(mesh, count, seed)
     lens = np.bincount(owner, minlength=mesh.num_faces)
     if len(cover):
-        picked = chosen[corner[small]]  # (small faces, 3): which corners are in the cover
+        at_small = corner[small]
+        picked = chosen[at_small]  # (small faces, 3): which corners are in the cover
         lens[small] = picked.sum(axis=1)
     starts = np.concatenate([[0], np.cumsum(lens)])
     cols = np.empty(starts[-1], np.int64)
@@ -282,9 +283,11 @@ def mask_points(
     cols[at_own] = np.arange(len(pts))
     normals = mesh.face_normals[owner]
     if len(cover):
-        cols[~at_own] = len(pts) + np.searchsorted(cover, corner[small][picked])
+        slot = np.empty(len(chosen), np.int64)  # each cover vertex's place in ``cover``
+        slot[cover] = np.arange(len(cover))
+        cols[~at_own] = len(pts) + slot[at_small[picked]]
         pts = np.concatenate([pts, verts[cover]])
-        normals = np.concatenate([normals, _corner_normals(mesh, corner, small, cover)])
+        normals = np.concatenate([normals, _corner_normals(mesh, at_small, small, cover)])
     planes = np.concatenate([normals, np.einsum("ij,ij->i", normals, pts)[:, None]], axis=1)
     # in Morton order: consecutive rays start close and meet the same geometry (lucy's
     # build: 10 % faster than in the mesh's vertex order)
@@ -299,19 +302,14 @@ def mask_points(
     )
 
 
-def _corner_normals(mesh: Mesh, corner, small, cover) -> Float[np.ndarray, "cover 3"]:
+def _corner_normals(mesh: Mesh, at_small, small, cover) -> Float[np.ndarray, "cover 3"]:
     """The unit area-weighted mean normal of the small faces at each vertex of ``cover``
-    (NaN where they cancel)."""
-    weighted = mesh.face_normals[small] * mesh.face_areas[small, None]
-    # np.add.at over the three corners in turn, as one bincount (the same sums, in the
-    # same order)
-    at = corner[small].T.reshape(-1)
-    w = np.tile(weighted, (3, 1))
-    size = int(corner.max()) + 1
-    n = np.stack([np.bincount(at, weights=w[:, c], minlength=size) for c in range(3)], 1)[cover]
-    norm = np.linalg.norm(n, axis=1, keepdims=True)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(norm > 0, n / norm, np.nan)
+    (NaN where they cancel); ``at_small``: the small faces' merged corners
+    (`_mask_kernels.corner_normals`)."""
+    faces = np.flatnonzero(small)
+    out = np.empty((len(cover), 3))
+    kern.corner_normals(at_small, mesh.face_normals, mesh.face_areas, faces, cover, out)
+    return out
 
 
 def _own_count(mesh: Mesh, count: int, own: np.ndarray) -> int:

@@ -689,3 +689,19 @@ def test_face_frames_are_numpys_bit_for_bit() -> None:
     np.testing.assert_array_equal(norm, np.linalg.norm(want, axis=1))
     np.testing.assert_array_equal(mean, tri.mean(axis=1))
     assert norm[0] == 0.0
+
+
+def test_farthest_point_pass_is_numpys_argmax_of_norms():
+    """`_mesh_numba.farthest` (the bounding sphere's pass) against np.argmax and max of
+    np.linalg.norm(x - c, axis=1), bit for bit, with a tie (the first one wins)."""
+    from vpq_jax._geometry._mesh_numba import farthest
+
+    rng = np.random.default_rng(7)
+    x = rng.normal(size=(5000, 3)) * np.array([1.0, 3.0, 0.1])
+    x[1234] *= 100.0 / np.linalg.norm(x[1234])
+    x[4000] = -x[1234]  # the same distance from 0 as row 1234
+    for c in (np.zeros(3), np.array([0.3, -1.1, 0.05])):
+        d = np.linalg.norm(x - c, axis=1)
+        i, dist = farthest(x, c)
+        assert i == int(np.argmax(d)) and dist == d.max()
+    assert farthest(x, np.zeros(3))[0] == 1234

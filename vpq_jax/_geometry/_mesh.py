@@ -322,16 +322,18 @@ def bounding_sphere(points: Float[np.ndarray, "n 3"]) -> tuple[np.ndarray, float
     if scale == 0:
         return np.ldexp(pts[0], exp), 0.0
     x = (pts - pts[0]) / scale  # well-conditioned frame for the small solves
-    far = x[np.argmax(np.linalg.norm(x, axis=1))]
+    from ._mesh_numba import farthest  # one pass: np.argmax(np.linalg.norm(x - c, axis=1))
+
+    x = np.ascontiguousarray(x)
+    far = x[farthest(x, np.zeros(3))[0]]
     support = [x[0], far]
     center, radius = (x[0] + far) / 2, np.linalg.norm(far - x[0]) / 2
     for _ in range(1000):
-        d = np.linalg.norm(x - center, axis=1)
-        i = int(np.argmax(d))
-        if d[i] <= radius * (1 + 1e-12) + 1e-15:
+        i, d = farthest(x, center)
+        if d <= radius * (1 + 1e-12) + 1e-15:
             break
         center, radius, support = _small_ball([*support, x[i]])
-    radius = float(np.linalg.norm(x - center, axis=1).max())  # cover every point exactly
+    radius = float(farthest(x, center)[1])  # cover every point exactly
     with np.errstate(over="ignore"):  # a radius past the float64 range is inf: out of range
         return np.ldexp(pts[0] + center * scale, exp), float(np.ldexp(radius * scale, exp))
 

@@ -1,8 +1,9 @@
 """The numba code of `vpq_jax._geometry._mesh`: each face's edge cross product, its length
 and its corners' mean, in one pass over the faces (no (faces, 3, 3) temporaries); and
 `edge_cross`, that cross product of one triangle, which the other per-face kernels
-(`_exact._raycast_numba`, `_soft._solid_angle_numba`) inline. Module-level functions, so
-that numba caches the compiled code on disk."""
+(`_exact._raycast_numba`, `_soft._solid_angle_numba`) inline; and `farthest`, the
+bounding sphere's farthest-point pass. Module-level functions, so that numba caches the
+compiled code on disk."""
 
 import numba as nb
 import numpy as np
@@ -30,3 +31,18 @@ def face_frames(local, faces, cross, norm, mean):
         norm[f] = np.sqrt(x * x + y * y + z * z)
         for j in range(3):
             mean[f, j] = (a[j] + b[j] + c[j]) / 3.0
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def farthest(x, center):
+    """(index, distance) of the row of ``x`` (n, 3), n >= 1, farthest from ``center``: the
+    first of ties, and the same numbers as np.argmax and max of np.linalg.norm(x - center,
+    axis=1) for finite ``x`` (each distance the root of ((dx^2 + dy^2) + dz^2)), without
+    its (n, 3) and (n,) temporaries."""
+    best, at = -1.0, 0
+    for j in range(len(x)):
+        a, b, c = x[j, 0] - center[0], x[j, 1] - center[1], x[j, 2] - center[2]
+        d = np.sqrt(a * a + b * b + c * c)
+        if d > best:
+            best, at = d, j
+    return at, best

@@ -314,3 +314,46 @@ def test_corner_normals_are_numpys_sums() -> None:
     _mask_kernels.corner_normals(at, normals, areas, faces, cover, got)
     assert np.isnan(got[cover == 5]).all()
     np.testing.assert_array_equal(got, want)
+
+
+def _edges_pair_up_by_sorting(c: np.ndarray) -> bool:
+    """The sort-based definition `_mesh_numba.edges_pair_up` replaces: no face with two
+    equal corners, and the sorted directed edges equal their sorted reverses, with no
+    value twice."""
+    a, b = c.reshape(-1), c[:, [1, 2, 0]].reshape(-1)
+    if np.any(a == b):
+        return False
+    n = np.int64(c.max()) + 1
+    out, back = np.sort(a * n + b), np.sort(b * n + a)
+    return not np.any(out[1:] == out[:-1]) and np.array_equal(out, back)
+
+
+def test_edges_pair_up_as_sorting_says() -> None:
+    from vpq_jax._geometry._mesh_numba import edges_pair_up
+
+    sphere = trimesh.creation.icosphere(3).faces
+    fan = np.array([[0, i, i + 1] for i in range(1, 60)] + [[0, 60, 1]])  # a 60-edge vertex
+    cap = np.array([[61, i + 1, i] for i in range(1, 60)] + [[61, 1, 60]])
+    cases = {
+        "sphere": sphere,
+        "flipped face": np.r_[sphere[:-1], sphere[-1:, ::-1]],
+        "missing face": sphere[:-1],
+        "duplicate face": np.r_[sphere, sphere[:1]],
+        "doubled sheet": np.r_[sphere[:5], sphere[:5, ::-1]],
+        "two equal corners": np.r_[sphere[:-1], [[3, 3, 4]]],
+        "fan and cap": np.r_[fan, cap],  # closed, with two hubs past the insertion sort
+        "fan only": fan,
+    }
+    rng = np.random.default_rng(0)
+    for i in range(20):  # a sphere with faces relabelled, rotated and some reversed
+        perm = rng.permutation(sphere.max() + 1)
+        f = np.roll(perm[sphere], rng.integers(3), axis=1)
+        f[rng.random(len(f)) < (0.002 if i % 2 else 0.0)] = f[:1, ::-1]
+        cases[f"random {i}"] = f[rng.permutation(len(f))]
+    for name, c in cases.items():
+        c = np.ascontiguousarray(c, np.int64)
+        want = _edges_pair_up_by_sorting(c)
+        assert edges_pair_up(c, int(c.max()) + 1) == want, name
+    assert edges_pair_up(np.ascontiguousarray(sphere, np.int64), len(sphere))
+    assert not _edges_pair_up_by_sorting(np.ascontiguousarray(cases["flipped face"]))
+    assert _edges_pair_up_by_sorting(np.ascontiguousarray(cases["fan and cap"], np.int64))

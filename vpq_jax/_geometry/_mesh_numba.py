@@ -2,7 +2,8 @@
 and its corners' mean, in one pass over the faces (no (faces, 3, 3) temporaries); and
 `edge_cross`, that cross product of one triangle, which the other per-face kernels
 (`_exact._raycast_numba`, `_soft._solid_angle_numba`) inline; and `farthest`, the
-bounding sphere's farthest-point pass. Module-level functions, so that numba caches the
+bounding sphere's farthest-point pass; `edges_pair_up`, the edge test of a closed surface.
+Module-level functions, so that numba caches the
 compiled code on disk."""
 
 import numba as nb
@@ -46,3 +47,51 @@ def farthest(x, center):
         if d > best:
             best, at = d, j
     return at, best
+
+
+@nb.njit(cache=True, nogil=True)
+def edges_pair_up(corner, vertices):
+    """Whether no face (row of ``corner``: its corners, integers in [0, ``vertices``)) has
+    two equal corners and every directed edge (corner k to corner k + 1) of the faces
+    appears exactly once, and its reverse exactly once. That is, that the sorted arrays of
+    the edges a -> b and of their reverses b -> a are equal and hold no value twice, found
+    in linear time: the edges are bucketed by their lower end, and in each bucket the
+    other ends, each with its direction, must come in pairs (one each way)."""
+    n = len(corner)
+    for f in range(n):
+        a, b, c = corner[f, 0], corner[f, 1], corner[f, 2]
+        if a == b or b == c or c == a:
+            return False
+    start = np.zeros(vertices + 1, np.int64)
+    for f in range(n):
+        for k in range(3):
+            a, b = corner[f, k], corner[f, (k + 1) % 3]
+            start[min(a, b) + 1] += 1
+    for v in range(vertices):
+        start[v + 1] += start[v]
+    fill = start[:-1].copy()
+    key = np.empty(3 * n, np.int64)  # in the bucket of the lower end: 2 x upper + (a < b)
+    for f in range(n):
+        for k in range(3):
+            a, b = corner[f, k], corner[f, (k + 1) % 3]
+            lo, hi = min(a, b), max(a, b)
+            key[fill[lo]] = 2 * np.int64(hi) + (1 if a < b else 0)
+            fill[lo] += 1
+    for v in range(vertices):
+        s, e = start[v], start[v + 1]
+        if (e - s) % 2:
+            return False
+        part = key[s:e]
+        if e - s > 32:
+            part.sort()
+        else:  # a few edges a vertex: insertion sort, in place
+            for i in range(1, e - s):
+                x, j = part[i], i - 1
+                while j >= 0 and part[j] > x:
+                    part[j + 1] = part[j]
+                    j -= 1
+                part[j + 1] = x
+        for i in range(0, e - s, 2):
+            if part[i] % 2 != 0 or part[i + 1] != part[i] + 1:
+                return False
+    return True

@@ -159,8 +159,7 @@ class SoftModel(eqx.Module):
                 memory (M x F bytes per face side) grow with M.
             points: surface sample points for the masks (default max(F, 8192)), one per
                 face at least, the rest area-weighted; with ``corners``, a density
-                (default 8192, or 8 F on a mesh of fewer faces than 1024:
-                `POINTS_PER_FACE`).
+                (default min(8192, 8 F): `POINTS_PER_FACE`).
             k: sample directions interpolated per eye (default `_backend._layout.K` = 6,
                 the number the host backend's kernels interpolate).
             kappa: von Mises-Fisher concentration; default 2 / s^2 with s the mean

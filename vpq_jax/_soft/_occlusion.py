@@ -31,6 +31,7 @@ import numpy as np
 from jaxtyping import Float, Int
 
 from .._geometry._mesh import Mesh
+from .._geometry._mesh_numba import edges_pair_up
 from .._geometry._sorting import unique_rows
 
 LEVELS = 255
@@ -40,7 +41,8 @@ OFFSET = 1e-4  # ray start offset towards the eye, in bounding-sphere radii
 def is_closed(mesh: Mesh) -> bool:
     """Watertight with outward, consistent winding, after merging coincident vertices:
     every directed edge of a face (between two distinct merged corners) appears exactly
-    once and its reverse exactly once (each edge joins two faces that wind it oppositely),
+    once and its reverse exactly once (each edge joins two faces that wind it oppositely;
+    `_mesh_numba.edges_pair_up`, in linear time),
     no face has two equal corners, and the enclosed volume is positive. Vertices are
     merged as trimesh merges them, rounded to 1e-8 in the bounding-sphere frame (the
     volume scales as radius^3); trimesh's own test took 11 s on 5.24 M faces."""
@@ -48,13 +50,8 @@ def is_closed(mesh: Mesh) -> bool:
         return False
     key = np.round(mesh.local(mesh.vertices) * 1e8).astype(np.int64)
     _, merged = unique_rows(key)
-    c = merged.reshape(-1)[mesh.faces]
-    a, b = c.reshape(-1), c[:, [1, 2, 0]].reshape(-1)
-    if np.any(a == b):
-        return False
-    n = np.int64(c.max()) + 1
-    out, back = np.sort(a * n + b), np.sort(b * n + a)
-    if np.any(out[1:] == out[:-1]) or not np.array_equal(out, back):
+    c = np.ascontiguousarray(merged.reshape(-1)[mesh.faces])
+    if not edges_pair_up(c, int(c.max()) + 1):
         return False
     tri = mesh.local(mesh.triangles)
     return bool(np.einsum("ij,ij->", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) > 0)

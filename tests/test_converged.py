@@ -468,3 +468,23 @@ def test_plane_groups_are_those_of_the_rounded_rows(far):
     _, ref = np.unique(np.round(key, 6), axis=0, return_inverse=True)
     np.testing.assert_array_equal(_plane_groups(key), ref.reshape(-1))
     assert len(np.unique(ref)) < len(key) - 100  # rows do round together
+
+
+def test_face_components_are_scipys_partition():
+    """`_converged_numba.components` (union-find) against scipy's connected_components on
+    random graphs: the same partition (labels map one to one), numbered by first node."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    from vpq_jax._exact._converged_numba import components
+
+    rng = np.random.default_rng(5)
+    for n, m in ((1, 0), (10, 0), (200, 150), (500, 2000), (1000, 400)):
+        f, g = rng.integers(0, n, m), rng.integers(0, n, m)
+        got = components(f, g, n)
+        k, want = connected_components(coo_matrix((np.ones(m), (f, g)), shape=(n, n)))
+        assert got.max() + 1 == k
+        pairs = set(zip(got.tolist(), want.tolist(), strict=True))
+        assert len(pairs) == k  # one scipy label per label, and back
+        first = [int(np.flatnonzero(got == c)[0]) for c in range(k)]
+        assert first == sorted(first)

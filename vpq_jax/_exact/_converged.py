@@ -138,17 +138,14 @@ class Geometry:
         solid, as every eye outside the bounding sphere is, a face of a closed surface that
         turns its outer side away is hidden: a ray reaching it leaves the solid there, so
         it entered it before, through the surface."""
-        from scipy.sparse import coo_matrix
-        from scipy.sparse.csgraph import connected_components
+        from ._converged_numba import components
 
         n = mesh.num_faces
         good = np.zeros(len(count), bool)
         good[count == 2] = self.oriented
         per_face = np.bincount(face, weights=good[grp], minlength=n)  # np.add.at, faster
         f, g = self.pair[:, 0], self.pair[:, 1]
-        _, comp = connected_components(
-            coo_matrix((np.ones(len(f)), (f, g)), shape=(n, n)), directed=False
-        )
+        comp = components(f, g, n)  # the partition matters, not its numbering
         k = comp.max() + 1
         closed = np.bincount(comp, weights=per_face != 3, minlength=k) == 0
         v0, v1, v2 = self.tri[:, 0], self.tri[:, 1], self.tri[:, 2]

@@ -455,3 +455,33 @@ def solid_angles(tri, e, out):
             + (bx * cx + by * cy + bz * cz) * la
         )
         out[k] = abs(2.0 * np.arctan2(num, den))
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def _root(parent, x):
+    while parent[x] != x:
+        parent[x] = parent[parent[x]]  # path halving
+        x = parent[x]
+    return x
+
+
+@nb.njit(cache=True, nogil=True)
+def components(f, g, n):
+    """The connected components of the graph on ``n`` nodes with edges ``f[i]``-``g[i]``,
+    by union-find: each node's component, numbered 0, 1, ... in the order of their first
+    node (scipy's connected_components numbers them otherwise: the same partition)."""
+    parent = np.arange(n)
+    for i in range(len(f)):
+        a, b = _root(parent, f[i]), _root(parent, g[i])
+        if a != b:
+            parent[max(a, b)] = min(a, b)
+    label = np.full(n, -1, np.int64)
+    comp = np.empty(n, np.int64)
+    k = 0
+    for x in range(n):
+        r = _root(parent, x)
+        if label[r] < 0:
+            label[r] = k
+            k += 1
+        comp[x] = label[r]
+    return comp

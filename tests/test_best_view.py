@@ -260,7 +260,13 @@ def test_host_search_matches_the_jax_search(monkeypatch, form) -> None:
     monkeypatch.setattr(vq.SoftModel, "host_unusable", lambda self, eyes=None: "forced")
     ref = vq.best_view(mesh, "kl", model=model, starts=8)
     np.testing.assert_allclose(got.start_eyes, ref.start_eyes)
-    np.testing.assert_allclose(got.final_values, ref.final_values, rtol=1e-3, atol=1e-4)
+    # the same optimum, and the same end for each start but at most one: a start on the
+    # ridge between two basins may go either way under the two paths' float32 sums (seen
+    # once, in a clean-clone CI run at 55f7bb2 and in none of nine runs here: start 7
+    # ended at 1.2391 on the host and at 1.2332, start 2's minimum, in JAX)
+    assert got.final_values.min() == pytest.approx(ref.final_values.min(), rel=1e-3, abs=1e-4)
+    same = np.isclose(got.final_values, ref.final_values, rtol=1e-3, atol=1e-4)
+    assert same.sum() >= len(same) - 1, (got.final_values, ref.final_values)
     assert got.exact_value == pytest.approx(ref.exact_value, rel=1e-3)
 
 

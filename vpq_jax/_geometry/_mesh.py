@@ -308,11 +308,13 @@ def bounding_sphere(points: Float[np.ndarray, "n 3"]) -> tuple[np.ndarray, float
 
     Pivoting: keep the support set S (at most 4 points) of the current minimal ball, add the
     farthest point outside it, solve the small problem S + {p} by brute force, repeat. The
-    radius grows at every step, so it ends, after a few dozen O(n) numpy passes. Flat and
+    radius grows at every step, so it ends, after a few dozen O(n) passes (`farthest`). Flat and
     collinear sets are handled by the 3- and 2-point balls. The sphere is unique and moves
     with the mesh under rotation, translation and uniform scaling, which keeps every measure
     invariant to them.
     """
+    from ._mesh_numba import farthest  # one pass: np.argmax(np.linalg.norm(x - c, axis=1))
+
     pts = np.asarray(points, dtype=np.float64)
     # divide by a power of two first (exact), so that differences of coordinates near the
     # float64 limit cannot overflow
@@ -322,9 +324,6 @@ def bounding_sphere(points: Float[np.ndarray, "n 3"]) -> tuple[np.ndarray, float
     if scale == 0:
         return np.ldexp(pts[0], exp), 0.0
     x = (pts - pts[0]) / scale  # well-conditioned frame for the small solves
-    from ._mesh_numba import farthest  # one pass: np.argmax(np.linalg.norm(x - c, axis=1))
-
-    x = np.ascontiguousarray(x)
     far = x[farthest(x, np.zeros(3))[0]]
     support = [x[0], far]
     center, radius = (x[0] + far) / 2, np.linalg.norm(far - x[0]) / 2

@@ -1,10 +1,12 @@
-"""The numba code of `vpq_jax._geometry._mesh`: each face's edge cross product, its length
-and its corners' mean, in one pass over the faces (no (faces, 3, 3) temporaries); and
-`edge_cross`, that cross product of one triangle, which the other per-face kernels
-(`_exact._raycast_numba`, `_soft._solid_angle_numba`) inline; and `farthest`, the
-bounding sphere's farthest-point pass; `edges_pair_up`, the edge test of a closed surface.
-Module-level functions, so that numba caches the
-compiled code on disk."""
+"""The numba code of `vpq_jax._geometry._mesh` and of the mesh tests built on it:
+- `face_frames`: each face's edge cross product, its length and its corners' mean, in one
+  pass over the faces (no (faces, 3, 3) temporaries);
+- `edge_cross`: that cross product of one triangle, which the other per-face kernels
+  (`_exact._raycast_numba`, `_soft._solid_angle_numba`) inline;
+- `farthest`: the bounding sphere's farthest-point pass;
+- `edges_pair_up`: the edge test of a closed surface (`_soft._occlusion.is_closed`).
+
+Module-level functions, so that numba caches the compiled code on disk."""
 
 import numba as nb
 import numpy as np

@@ -50,7 +50,7 @@ def is_closed(mesh: Mesh) -> bool:
         return False
     key = np.round(mesh.local(mesh.vertices) * 1e8).astype(np.int64)
     _, merged = unique_rows(key)
-    c = np.ascontiguousarray(merged.reshape(-1)[mesh.faces])
+    c = merged.reshape(-1)[mesh.faces]
     if not edges_pair_up(c, int(c.max()) + 1):
         return False
     tri = mesh.local(mesh.triangles)

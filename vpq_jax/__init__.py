@@ -11,6 +11,9 @@ from typing import TYPE_CHECKING
 _EXPORTS = {
     "Camera": "_geometry._camera",
     "make_camera": "_geometry._camera",
+    "Pose": "_geometry._pose",
+    "FreeSpace": "_exact._clearance",
+    "free_space": "_exact._view",
     "CameraError": "_errors",
     "DegenerateFacesWarning": "_errors",
     "EmptyViewError": "_errors",
@@ -82,6 +85,7 @@ if TYPE_CHECKING:  # explicit re-exports for type checkers and IDEs
         MeshError as MeshError,
         VPQError as VPQError,
     )
+    from ._exact._clearance import FreeSpace as FreeSpace
     from ._exact._sweep import (
         exact_sweep as exact_sweep,
         view_measures as view_measures,
@@ -91,10 +95,12 @@ if TYPE_CHECKING:  # explicit re-exports for type checkers and IDEs
         ExactView as ExactView,
         exact_view as exact_view,
         exact_views as exact_views,
+        free_space as free_space,
     )
     from ._geometry._camera import Camera as Camera, make_camera as make_camera
     from ._geometry._demo import demo_mesh as demo_mesh
     from ._geometry._mesh import Mesh as Mesh, load_mesh as load_mesh
+    from ._geometry._pose import Pose as Pose
     from ._geometry._viewpoints import (
         DEFAULT_DISTANCE_FACTOR as DEFAULT_DISTANCE_FACTOR,
         sphere_points as sphere_points,

@@ -26,7 +26,7 @@ from .._errors import AUTO
 from .._json import dumps
 
 DEMO_PREFIX = "demo:"
-MESH_HELP = "mesh file, or demo:mug / demo:blocks"
+MESH_HELP = "mesh file, or demo:mug / demo:blocks / demo:town"
 DISTANCE_HELP = "eye distance / radius"
 
 

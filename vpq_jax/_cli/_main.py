@@ -157,7 +157,8 @@ def _build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="vpq",
         description="Viewpoint quality of 3D meshes (entropy, KL, heuristic), on JAX.",
-        epilog="MESH is a mesh file (any format trimesh reads) or demo:mug / demo:blocks.",
+        epilog="MESH is a mesh file (any format trimesh reads) or "
+        "demo:mug / demo:blocks / demo:town.",
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")

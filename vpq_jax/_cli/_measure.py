@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from .._errors import VPQError
+from .._geometry._pose import DEFAULT_FOV
 from .._json import dumps, no_negative_zero
 from .._measures._registry import VIEW_ORDER
 from . import _common
@@ -15,6 +17,20 @@ def add(sub) -> None:
         sub, "measure", help="measures of one view", description="Measures of one view."
     )
     p.add_argument("--eye", required=True, help="camera position x,y,z (e.g. --eye=-3,1,2)")
+    p.add_argument(
+        "--direction",
+        default=None,
+        help="viewing direction dx,dy,dz: the eye is then a pose anywhere in free space, "
+        f"with a fov of {DEFAULT_FOV:g} degrees unless given (default: look at the centre "
+        "from outside the bounding sphere)",
+    )
+    p.add_argument(
+        "--clearance",
+        type=float,
+        default=None,
+        help="with --direction: least distance from the eye to any surface, in the mesh's "
+        "units (default: 0.5 %% of the bounding radius)",
+    )
     add_resolution(p)
     p.add_argument("--fov", type=float, default=None, help="full fov in degrees (default: fit)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -23,16 +39,18 @@ def add(sub) -> None:
 
 def run(args: argparse.Namespace) -> int:
     eye = parse_vector(args.eye)
+    direction = None if args.direction is None else parse_vector(args.direction, "--direction")
+    if direction is None and args.clearance is not None:
+        raise VPQError("--clearance applies to a pose: give --direction too")
     mesh = _common.load(args.mesh)
-    import numpy as np
-
+    view = _view(mesh, eye, direction, args)
     import vpq_jax
 
-    view = vpq_jax.exact_view(mesh, np.array(eye), resolution=args.resolution, fov=args.fov)
     res = vpq_jax.view_measures(mesh, view)  # with "<measure>_error" estimates
     if args.json:
         extra = {
             "eye": eye,
+            **({} if direction is None else {"direction": view.camera.forward.tolist()}),
             "fov": view.fov,
             "resolution": args.resolution,
             "image_resolution": view.resolution,  # pixel counts and the heuristic
@@ -40,8 +58,11 @@ def run(args: argparse.Namespace) -> int:
         }
         print(dumps({**res, **extra, "faces": mesh.num_faces, "mesh": mesh.name}))
         return 0
+    looks = [round(float(x), 6) for x in view.camera.forward]
     print(
-        f"{mesh.name}: {mesh.num_faces} faces, eye {eye}, fov {_fov_text(view.fov)} degrees, "
+        f"{mesh.name}: {mesh.num_faces} faces, eye {eye}"
+        + ("" if direction is None else f", direction {looks}")
+        + f", fov {_fov_text(view.fov)} degrees, "
         f"{resolution_text(args.resolution, view.resolution)}"
     )
     res = no_negative_zero(res)
@@ -49,6 +70,19 @@ def run(args: argparse.Namespace) -> int:
         print(f"  {key:<20}{with_error(res[key], res.get(f'{key}_error'))}")
     print(f"  {'visible_faces':<20}{res['visible_faces']}")
     return 0
+
+
+def _view(mesh, eye: list[float], direction: list[float] | None, args: argparse.Namespace):
+    """The exact view of ``vpq measure``: from a free-space `Pose` when a direction is
+    given, else looking at the centre from outside the bounding sphere."""
+    import numpy as np
+
+    import vpq_jax
+
+    if direction is None:
+        return vpq_jax.exact_view(mesh, np.array(eye), resolution=args.resolution, fov=args.fov)
+    pose = vpq_jax.Pose(eye, direction, fov=DEFAULT_FOV if args.fov is None else args.fov)
+    return vpq_jax.exact_view(mesh, pose, resolution=args.resolution, clearance=args.clearance)
 
 
 def _fov_text(fov: float) -> str:

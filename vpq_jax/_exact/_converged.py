@@ -405,7 +405,8 @@ class _View:
         skip = max(0.0, dist - 1.0 - MARGIN)
         # the sphere lies within the cone of half-angle fov / 2 about the forward axis
         off = float(np.arctan2(np.linalg.norm(np.cross(-e, camera.forward)), -e @ camera.forward))
-        fits = off + float(np.arcsin(min(1.0, 1.0 / dist))) <= np.radians(camera.fov) / 2 * (
+        # (an eye inside the sphere, a pose's, never holds it)
+        fits = dist > 1.0 and off + float(np.arcsin(1.0 / dist)) <= np.radians(camera.fov) / 2 * (
             1 - 1e-9
         )
         depth = float(np.linalg.norm(t - e))
@@ -617,8 +618,9 @@ def converged_angles(
     pixels = 0 if image is None else camera.resolution
     cand, rays = _whole_faces(scene, view, geo, lines, live, image, pixels, threads, fine)
     coarse[live] = fine[live]  # faces seen wholly or not at all: one value at every level
+    pieces = (cand, geo.tri[cand]) if view.fits else _in_frustum(view, geo.tri[cand], cand)
     rays += _subdivide(
-        scene, view, geo, lines, cand, threads, fine, coarse,
+        scene, view, geo, lines, pieces, threads, fine, coarse,
         None if image is None else image[2],
     )  # fmt: skip
     if not geo.own.all():
@@ -716,24 +718,44 @@ def _decide_whole(
     return state > 0, len(asked)
 
 
+def _in_frustum(
+    view: _View, tri: Float[np.ndarray, "n 3 3"], face: Int[np.ndarray, " n"]
+) -> tuple[Int[np.ndarray, " m"], Float[np.ndarray, "m 3 3"]]:
+    """The parts of triangles ``tri`` (of faces ``face``) inside the image's frustum, as
+    triangles and their faces (`_converged_numba.clip_to_frustum`). For a view that does
+    not hold the whole bounding sphere (a pose inside a scene): a piece cut by the image's
+    border would count wholly or not at all by its centroid, and one that reaches behind
+    the eye cannot be projected; clipped, every piece lies in the frame, in front of the
+    eye, and weighs only its part of the frame."""
+    from . import _converged_numba as kern
+
+    h, w = view.half, view.forward
+    planes = np.stack([h * w - view.right, h * w + view.right, h * w - view.up, h * w + view.up])
+    out = np.empty((5 * len(tri), 3, 3))
+    owner = np.empty(5 * len(tri), np.int64)
+    n = kern.clip_to_frustum(np.ascontiguousarray(tri), view.eye, planes, out, owner)
+    return face[owner[:n]], out[:n]
+
+
 def _subdivide(
     scene,
     view: _View,
     geo: Geometry,
     lines: _Contours,
-    face: Int[np.ndarray, " c"],
+    pieces: tuple[Int[np.ndarray, " c"], Float[np.ndarray, "c 3 3"]],
     threads: int,
     fine: Float[np.ndarray, " faces"],
     coarse: Float[np.ndarray, " faces"],
     ids: Int[np.ndarray, "r r"] | None = None,
 ) -> int:
-    """Add to ``fine`` the visible solid angles of the crossed faces ``face``, cut by
+    """Add to ``fine`` the visible solid angles of the crossed faces' ``pieces`` (faces and
+    triangles: the faces themselves, or their parts in the frustum, `_in_frustum`), cut by
     midpoint subdivision wherever a segment crosses a piece longer than
     `PIECE` cells, and to ``coarse`` the same one level coarser (module docstring);
     returns the rays cast. Each leaf is seen at one point: its centroid, by a ray, or if
     no segment crosses it a pixel centre of the item buffer ``ids`` that it holds (the
     pixel shows its face or nothing)."""
-    tri, level, rays = geo.tri[face], 0, 0
+    (face, tri), level, rays = pieces, 0, 0
     pixels = 0 if ids is None else len(ids)
     flat = None if ids is None else ids.reshape(-1)
     while len(face):

@@ -225,7 +225,8 @@ def classify(tri, which, owner, target, depth, right, up, forward, scale, near, 
     bucket order, ``slen`` each segment's length); ``flag[k]`` = 1 if a corner is within ``near`` of
     the eye plane or behind it, or a contour segment not wholly beyond the face's plane
     (``normal``, ``offset`` by face) crosses its interior (`_crosses`);
-    ``outside[k]`` = 1 if it lies wholly outside the image; ``size[k]`` its longest
+    ``outside[k]`` = 1 if it lies wholly outside the image (for one that reaches behind the
+    eye: wholly outside the frustum, `_beyond_frustum`); ``size[k]`` its longest
     projected edge in cells (inf if it reaches behind the eye); and, if ``img_scale`` > 0,
     ``centre[k]`` = 1 + the flat index of a pixel centre of the image (``img_scale`` pixels
     per cell) that it holds, else 0 (not asked for a triangle that a segment crosses, or
@@ -242,8 +243,14 @@ def classify(tri, which, owner, target, depth, right, up, forward, scale, near, 
         outside[k] = 0
         centre[k] = 0
         if _project(tri, which[k], target, depth, right, up, forward, near, scale, grid, uu, vv):
-            flag[k] = 1
-            size[k] = np.inf
+            if _beyond_frustum(
+                tri, which[k], target, depth, right, up, forward, near, grid / (2.0 * scale)
+            ):
+                outside[k] = 1
+                size[k] = 0.0
+            else:
+                flag[k] = 1
+                size[k] = np.inf
             continue
         ax, ay, bx, by, cx, cy = uu[0], vv[0], uu[1], vv[1], uu[2], vv[2]
         umin, umax = min(ax, bx, cx), max(ax, bx, cx)
@@ -276,6 +283,36 @@ def classify(tri, which, owner, target, depth, right, up, forward, scale, near, 
         flag[k] = 1 if found else 0
         if img_scale > 0 and not found and size[k] > min_size and not shown[f]:
             centre[k] = _holds_in_image(ax, ay, bx, by, cx, cy, s, img_scale, grid)
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def _beyond_frustum(tri, t, target, depth, right, up, forward, near, half):
+    """Whether triangle ``tri[t]`` lies wholly outside one of the five planes that bound the
+    image's frustum (its four sides, |x| <= half d and |y| <= half d, and the plane
+    d = ``near`` before the eye): the frustum is convex, so it then holds no point of the
+    triangle. (For a triangle that reaches behind the eye, which cannot be projected.)"""
+    for plane in range(5):
+        out = True
+        for j in range(3):
+            x, y, d = _camera(
+                tri[t, j, 0], tri[t, j, 1], tri[t, j, 2], target, depth, right, up, forward
+            )
+            if plane == 0:
+                o = x > half * d
+            elif plane == 1:
+                o = -x > half * d
+            elif plane == 2:
+                o = y > half * d
+            elif plane == 3:
+                o = -y > half * d
+            else:
+                o = d <= near
+            if not o:
+                out = False
+                break
+        if out:
+            return True
+    return False
 
 
 @nb.njit(cache=True, nogil=True, inline="always")
@@ -432,29 +469,36 @@ def rays_to(tri, which, target, depth, right, up, forward, skip, half, fits, nea
         inside[k] = fits or (cz > near and abs(cx) <= lim and abs(cy) <= lim)
 
 
+@nb.njit(cache=True, nogil=True, inline="always")
+def signed_solid_angle(tri, k, ex, ey, ez):
+    """The signed solid angle of triangle k from (ex, ey, ez) (Van Oosterom & Strackee:
+    tan(Omega / 2) = a.(b x c) / (|a||b||c| + (a.b)|c| + (a.c)|b| + (b.c)|a|)), positive
+    when the eye sees the triangle's corners counter-clockwise."""
+    ax, ay, az = tri[k, 0, 0] - ex, tri[k, 0, 1] - ey, tri[k, 0, 2] - ez
+    bx, by, bz = tri[k, 1, 0] - ex, tri[k, 1, 1] - ey, tri[k, 1, 2] - ez
+    cx, cy, cz = tri[k, 2, 0] - ex, tri[k, 2, 1] - ey, tri[k, 2, 2] - ez
+    la = np.sqrt(ax * ax + ay * ay + az * az)
+    lb = np.sqrt(bx * bx + by * by + bz * bz)
+    lc = np.sqrt(cx * cx + cy * cy + cz * cz)
+    # a . (b x c) = N . a with N = (b - a) x (c - a): small differences, no cancellation
+    # of the large terms of a far eye
+    ux, uy, uz = bx - ax, by - ay, bz - az
+    vx, vy, vz = cx - ax, cy - ay, cz - az
+    num = ax * (uy * vz - uz * vy) + ay * (uz * vx - ux * vz) + az * (ux * vy - uy * vx)
+    den = (
+        la * lb * lc
+        + (ax * bx + ay * by + az * bz) * lc
+        + (ax * cx + ay * cy + az * cz) * lb
+        + (bx * cx + by * cy + bz * cz) * la
+    )
+    return 2.0 * np.arctan2(num, den)
+
+
 @nb.njit(cache=True, nogil=True)
 def solid_angles(tri, e, out):
-    """``out[k]`` = |Omega| of triangle k from ``e`` (Van Oosterom & Strackee:
-    tan(Omega / 2) = a.(b x c) / (|a||b||c| + (a.b)|c| + (a.c)|b| + (b.c)|a|))."""
+    """``out[k]`` = |Omega| of triangle k from ``e`` (`signed_solid_angle`)."""
     for k in range(tri.shape[0]):
-        ax, ay, az = tri[k, 0, 0] - e[0], tri[k, 0, 1] - e[1], tri[k, 0, 2] - e[2]
-        bx, by, bz = tri[k, 1, 0] - e[0], tri[k, 1, 1] - e[1], tri[k, 1, 2] - e[2]
-        cx, cy, cz = tri[k, 2, 0] - e[0], tri[k, 2, 1] - e[1], tri[k, 2, 2] - e[2]
-        la = np.sqrt(ax * ax + ay * ay + az * az)
-        lb = np.sqrt(bx * bx + by * by + bz * bz)
-        lc = np.sqrt(cx * cx + cy * cy + cz * cz)
-        # a . (b x c) = N . a with N = (b - a) x (c - a): small differences, no cancellation
-        # of the large terms of a far eye
-        ux, uy, uz = bx - ax, by - ay, bz - az
-        vx, vy, vz = cx - ax, cy - ay, cz - az
-        num = ax * (uy * vz - uz * vy) + ay * (uz * vx - ux * vz) + az * (ux * vy - uy * vx)
-        den = (
-            la * lb * lc
-            + (ax * bx + ay * by + az * bz) * lc
-            + (ax * cx + ay * cy + az * cz) * lb
-            + (bx * cx + by * cy + bz * cz) * la
-        )
-        out[k] = abs(2.0 * np.arctan2(num, den))
+        out[k] = abs(signed_solid_angle(tri, k, e[0], e[1], e[2]))
 
 
 @nb.njit(cache=True, nogil=True, inline="always")
@@ -485,3 +529,55 @@ def components(f, g, n):
             k += 1
         comp[x] = label[r]
     return comp
+
+
+@nb.njit(cache=True, nogil=True)
+def clip_to_frustum(tri, eye, planes, out, owner):
+    """Clip each triangle ``tri[k]`` to the convex cone {p : planes[j] . (p - eye) >= 0}
+    (the frustum's four sides, through the eye; Sutherland & Hodgman) and write the fan
+    of each clipped polygon (at most 7 corners: 5 triangles) into ``out``, with ``k`` in
+    ``owner``; a triangle wholly inside is written as it is. Returns how many were
+    written (``out`` holds 5 per triangle)."""
+    n = 0
+    poly = np.empty((8, 3))
+    nxt = np.empty((8, 3))
+    for k in range(tri.shape[0]):
+        m = 3
+        for j in range(3):
+            poly[j, 0], poly[j, 1], poly[j, 2] = tri[k, j, 0], tri[k, j, 1], tri[k, j, 2]
+        for q in range(planes.shape[0]):
+            if m == 0:
+                break
+            px, py, pz = planes[q, 0], planes[q, 1], planes[q, 2]
+            c = 0
+            for j in range(m):
+                i = (j + 1) % m
+                sa = (
+                    px * (poly[j, 0] - eye[0])
+                    + py * (poly[j, 1] - eye[1])
+                    + pz * (poly[j, 2] - eye[2])
+                )
+                sb = (
+                    px * (poly[i, 0] - eye[0])
+                    + py * (poly[i, 1] - eye[1])
+                    + pz * (poly[i, 2] - eye[2])
+                )
+                if sa >= 0.0:
+                    nxt[c, 0], nxt[c, 1], nxt[c, 2] = poly[j, 0], poly[j, 1], poly[j, 2]
+                    c += 1
+                if (sa >= 0.0) != (sb >= 0.0):
+                    t = sa / (sa - sb)
+                    for d in range(3):
+                        nxt[c, d] = poly[j, d] + t * (poly[i, d] - poly[j, d])
+                    c += 1
+            m = c
+            for j in range(m):
+                poly[j, 0], poly[j, 1], poly[j, 2] = nxt[j, 0], nxt[j, 1], nxt[j, 2]
+        for j in range(1, m - 1):
+            for d in range(3):
+                out[n, 0, d] = poly[0, d]
+                out[n, 1, d] = poly[j, d]
+                out[n, 2, d] = poly[j + 1, d]
+            owner[n] = k
+            n += 1
+    return n

@@ -69,23 +69,24 @@ def _scores(sa, background, counts, num_pixels, areas, valid):
     return dict(zip(EXACT_MEASURES, values, strict=True))
 
 
-def _three(a, areas):
+def _three(a, areas, total):
     """Entropy, entropy with background and KL of solid angles ``a`` (the background is
-    4 pi - sum(a), so that it moves with them)."""
-    bg = jnp.maximum(4.0 * jnp.pi - a.sum(), 0.0)
+    ``total`` - sum(a), so that it moves with them: ``total`` is 4 pi, or a pose's
+    frustum)."""
+    bg = jnp.maximum(total - a.sum(), 0.0)
     return jnp.stack([entropy(a), entropy(a, bg), kl(a, areas)])
 
 
 @jax.jit
-def _step_terms(sa, step, areas):
+def _step_terms(sa, step, areas, total):
     """For the three `ERROR_MEASURES`: the values at ``sa`` and one level coarser
     (``sa - step``), and the root sum of squares of the per-face first-order changes
     (gradients at the midpoint), which do not cancel between faces as the total may."""
     coarse = jnp.maximum(sa - step, 0.0)
     mid = 0.5 * (sa + coarse)
-    jac = jax.jacrev(_three)(mid, areas)  # (3, F)
+    jac = jax.jacrev(_three)(mid, areas, total)  # (3, F)
     rss = jnp.sqrt(((jac * (sa - coarse)) ** 2).sum(axis=-1))
-    return _three(sa, areas), _three(coarse, areas), rss
+    return _three(sa, areas, total), _three(coarse, areas, total), rss
 
 
 def _converged_errors(mesh: Mesh, view: ExactView) -> dict[str, float]:
@@ -94,9 +95,10 @@ def _converged_errors(mesh: Mesh, view: ExactView) -> dict[str, float]:
     sees nothing (there is then no estimate of how far off the value is)."""
     if not np.any(view.solid_angles > 0):
         return dict.fromkeys(ERROR_MEASURES, 0.0)
+    total = view.background + float(view.solid_angles.sum())  # 4 pi, or a pose's frustum
     fine, coarse, rss = (
         np.asarray(x, np.float64)
-        for x in _step_terms(view.solid_angles, view.step, mesh.area_fractions)
+        for x in _step_terms(view.solid_angles, view.step, mesh.area_fractions, total)
     )
     with np.errstate(invalid="ignore"):
         err = np.abs(fine - coarse) + rss + ERROR_FLOOR * np.abs(fine)

@@ -31,13 +31,15 @@ import numpy as np
 from jaxtyping import Float, Int
 
 from .._errors import AUTO, CameraError, VPQError, check_resolution
-from .._geometry._camera import Camera, make_camera
+from .._geometry._camera import Camera, frustum_solid_angle, make_camera, pose_camera
 from .._geometry._mesh import Mesh
+from .._geometry._pose import Pose, as_poses
 from .._geometry._sorting import unique_ints
 from .._memory import require, with_margin
 from .._progress import reporter
 from .._state import PerObject
 from . import _converged, _raycast
+from ._clearance import FreeSpace, check_free, clearance_of, free_space_of
 
 FOUR_PI = 4.0 * np.pi
 IMAGE_RESOLUTION = 512  # the image under resolution="auto" (the heuristic is on pixels)
@@ -51,7 +53,9 @@ class ExactView:
         solid_angles: (F,) visible solid angle of each face (steradians): converged values
             when ``converged``, else the item buffer's pixel sums.
         pixel_counts: (F,) number of pixels showing each face in the item buffer.
-        background: a_0 = 4 pi - sum(solid_angles), the paper's background term.
+        background: a_0, the paper's background term: 4 pi - sum(solid_angles) for an
+            eye outside the bounding sphere; for a `Pose`, what the frame's pixels that see
+            nothing subtend (its frustum's solid angle less the faces').
         item_buffer: (R, R) face index per pixel (row 0 at the top), -1 for background.
         fov: full vertical field of view used (degrees).
         resolution: R, the item buffer's side (under ``"auto"`` the image's, 512 unless
@@ -215,10 +219,11 @@ class ExactRenderer:
         choice = _raycast.facing_copy(rep, normal @ self.mesh.local(camera.eye) - offset)
         return _raycast.to_facing(*out, choice)
 
-    def view(self, camera: Camera, converged: bool = False) -> ExactView:
+    def view(self, camera: Camera, converged: bool = False, total: float = FOUR_PI) -> ExactView:
         """The view from ``camera``: its item buffer, with the converged solid angles if
         ``converged``, else the pixel sums (whose converged counterpart is computed when
-        asked for)."""
+        asked for). The background is ``total`` (4 pi, or a pose's frustum) less what the
+        faces take."""
         ids, sa, counts = self.cast(camera)  # none at all is a legitimate (empty) view:
         # all zeros, a_0 = 4 pi
         step = None
@@ -228,14 +233,16 @@ class ExactRenderer:
         return ExactView(
             solid_angles=sa,
             pixel_counts=counts,
-            background=float(FOUR_PI - sa.sum()),
+            # a converged pose's faces may overshoot its frustum by their error (pieces
+            # along the image's border count by their centroid): a_0 is never negative
+            background=float(max(total - sa.sum(), 0.0)),
             item_buffer=ids,
             fov=camera.fov,
             resolution=camera.resolution,
             camera=camera,
             converged=converged,
             step=step,
-            reference=None if converged else (lambda: self.view(camera, converged=True)),
+            reference=None if converged else (lambda: self.view(camera, True, total)),
         )
 
 
@@ -307,13 +314,16 @@ def exact_view(
     fov: float | None = None,
     target: Float[np.ndarray, "3"] | None = None,
     up: Float[np.ndarray, "3"] | None = None,
+    clearance: float | None = None,
 ) -> ExactView:
     """Exact view of ``mesh`` from ``eye``: converged visible solid angles and an item
     buffer.
 
     Args:
         mesh: from `load_mesh`.
-        eye: (3,) camera position, outside the bounding sphere.
+        eye: (3,) camera position, outside the bounding sphere, looking at ``target``; or
+            a `Pose` (an eye anywhere in free space, its direction, fov and up), which
+            gives the whole camera: then ``fov``, ``target`` and ``up`` are not given.
         resolution: ``"auto"`` (converged solid angles, README "The exact pass") or the
             side in pixels of the item buffer that gives every per-face value.
         image_resolution: the item buffer's side under ``"auto"`` (pixel counts, the
@@ -323,16 +333,21 @@ def exact_view(
         target: point looked at; the bounding sphere's centre by default.
         up: camera up hint; +y (or +z when looking along y) by default. Only the image's
             orientation depends on it.
+        clearance: for a `Pose`, the least distance (mesh units) from its eye to any
+            surface; `_clearance.DEFAULT_CLEARANCE` of the bounding radius by default.
 
     A view in which no pixel sees the mesh (a flat mesh seen edge-on, a narrow fov aimed
     past it) is returned with zero solid angles and pixel counts: its measures are the
     empty-view values (README, Conventions).
 
     Raises:
-        CameraError: eye inside the bounding sphere, bad fov, resolution or target.
+        CameraError: eye inside the bounding sphere, bad fov, resolution or target; a
+            pose's eye inside closed geometry or closer than ``clearance`` to a surface.
     """
-    (cam,), converged = view_cameras(mesh, [eye], resolution, image_resolution, fov, target, up)
-    return renderer(mesh).view(cam, converged)
+    cams, converged, totals = view_cameras(
+        mesh, [eye], resolution, image_resolution, fov, target, up, clearance
+    )
+    return renderer(mesh).view(cams[0], converged, totals[0])
 
 
 def exact_views(
@@ -345,25 +360,36 @@ def exact_views(
     target: Float[np.ndarray, "3"] | None = None,
     up: Float[np.ndarray, "3"] | None = None,
     progress: bool | Callable | None = None,
+    clearance: float | None = None,
 ) -> Iterator[ExactView]:
-    """Exact views for a batch of eyes, one at a time (a generator: memory stays per view).
+    """Exact views for a batch of eyes (or a sequence of `Pose`), one at a time (a
+    generator: memory stays per view).
 
     The Embree scene is built once for the whole batch. ``progress``
     (`vpq_jax._progress.reporter`) gets ``("exact", 0, 0)`` when the first view is asked
     for and ``("exact", done, total)`` after each view. Arguments as in `exact_view`.
     """
     report = reporter(progress)
-    e = np.asarray(eyes, dtype=np.float64).reshape(-1, 3)
-    cams, converged = view_cameras(mesh, e, resolution, image_resolution, fov, target, up)
+    e = eyes if _poses(eyes) else np.asarray(eyes, dtype=np.float64).reshape(-1, 3)
+    cams, converged, totals = view_cameras(
+        mesh, e, resolution, image_resolution, fov, target, up, clearance
+    )
     rend = renderer(mesh)  # validated and built before the first view is asked for
 
     def run() -> Iterator[ExactView]:
         report("exact", 0, 0)  # the stage starts (a (done, total) callback is not called)
         for i, cam in enumerate(cams):
-            yield rend.view(cam, converged)
+            yield rend.view(cam, converged, totals[i])
             report("exact", i + 1, len(cams))
 
     return run()
+
+
+def _poses(eyes: object) -> bool:
+    """Whether ``eyes`` is a `Pose` or a non-empty sequence of them."""
+    if isinstance(eyes, Pose):
+        return True
+    return isinstance(eyes, (list, tuple)) and bool(eyes) and isinstance(eyes[0], Pose)
 
 
 def view_cameras(
@@ -374,12 +400,45 @@ def view_cameras(
     fov: float | None,
     target: Float[np.ndarray, "3"] | None,
     up: Float[np.ndarray, "3"] | None,
-) -> tuple[list[Camera], bool]:
-    """The validated cameras of `exact_view` and `exact_views` (`make_camera` of each eye
-    at the item buffer's side of `parse_resolution`), whether the views are converged, and
+    clearance: float | None = None,
+) -> tuple[list[Camera], bool, list[float]]:
+    """The validated cameras of `exact_view` and `exact_views` (`make_camera` of each eye,
+    or `pose_camera` of each `Pose` whose eye is in free space, at the item buffer's side
+    of `parse_resolution`), whether the views are converged, each view's total solid
+    angle (4 pi, or a pose's frustum: the background is what the faces leave of it), and
     `MemoryLimitError` before anything is cast if a view will not fit."""
     side, converged = parse_resolution(resolution, image_resolution)
-    cams = [make_camera(mesh, x, resolution=side, fov=fov, target=target, up=up) for x in eyes]
+    if _poses(eyes):
+        cams = pose_cameras(mesh, as_poses(eyes), side, (fov, target, up), clearance)
+        totals = [frustum_solid_angle(c.fov) for c in cams]
+    else:
+        if any(isinstance(x, Pose) for x in eyes):
+            raise CameraError("give either eyes or poses, not a mixture")
+        cams = [make_camera(mesh, x, resolution=side, fov=fov, target=target, up=up) for x in eyes]
+        totals = [FOUR_PI] * len(cams)
     if cams:  # every camera has the same resolution
         require_exact_view(cams[0].resolution, mesh.num_faces)
-    return cams, converged
+    return cams, converged, totals
+
+
+def pose_cameras(
+    mesh: Mesh, poses: list[Pose], side: int, extra: tuple, clearance: float | None
+) -> list[Camera]:
+    """The cameras of ``poses`` (``side`` pixels a side), after checking that no camera
+    argument of the eye form (``extra``: fov, target, up) is given and that every eye is
+    in free space with ``clearance`` (`_clearance`)."""
+    given = [n for n, v in zip(("fov", "target", "up"), extra, strict=True) if v is not None]
+    if given:
+        raise CameraError(f"a Pose carries its own camera: do not give {', '.join(given)} with it")
+    c = clearance_of(mesh, clearance)
+    eyes = np.stack([p.eye for p in poses])
+    check_free(free_space(mesh, eyes), eyes, c)
+    return [pose_camera(p, side) for p in poses]
+
+
+def free_space(mesh: Mesh, points: Float[np.ndarray, "n 3"]) -> FreeSpace:
+    """Of each point (mesh units): the distance to the nearest surface, that face, and the
+    winding number of the mesh's closed surfaces about it (`_clearance`: a point is in
+    free space when it is outside every solid and at least the clearance from surfaces)."""
+    rend = renderer(mesh)
+    return free_space_of(mesh, rend.triangles(), rend.geometry().sealed, points)

@@ -15,6 +15,7 @@ from jaxtyping import Float
 
 from .._errors import CameraError
 from ._mesh import Mesh
+from ._pose import Pose, check_fov
 from ._viewpoints import check_eye
 
 _WORLD_UPS = (np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0]))
@@ -76,24 +77,38 @@ def make_camera(
     t = mesh.center.copy() if target is None else np.asarray(target, dtype=np.float64)
     if t.shape != (3,) or not np.all(np.isfinite(t)):
         raise CameraError(f"target must be a finite point of shape (3,), got {t.tolist()}")
-    if isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer)):
-        raise CameraError(f"resolution must be an integer, got {resolution!r}")
-    if not 1 <= resolution <= 16384:
-        raise CameraError(f"resolution must be between 1 and 16384 pixels, got {resolution}")
+    check_side(resolution)
     fwd = t - e
     if np.linalg.norm(fwd) <= 0:
         raise CameraError("target coincides with the eye")
     fwd = fwd / np.linalg.norm(fwd)
-    if fov is None:
-        fov = fitted_fov(mesh, e, t)
-    try:
-        fov = float(fov)
-    except (TypeError, ValueError) as exc:
-        raise CameraError(f"fov must be a number of degrees, got {fov!r}") from exc
-    if not 0.0 < fov < 179.0:
-        raise CameraError(f"fov must be in (0, 179) degrees, got {fov}")
+    fov = check_fov(fitted_fov(mesh, e, t) if fov is None else fov)
     right, cam_up = _basis(fwd, up)
-    return Camera(e, t, fov, int(resolution), right, cam_up, fwd)
+    return Camera(e, t, fov, check_side(resolution), right, cam_up, fwd)
+
+
+def check_side(resolution: object) -> int:
+    """An image's side in pixels, an integer in [1, 16384]; `CameraError` otherwise."""
+    if isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer)):
+        raise CameraError(f"resolution must be an integer, got {resolution!r}")
+    if not 1 <= resolution <= 16384:
+        raise CameraError(f"resolution must be between 1 and 16384 pixels, got {resolution}")
+    return int(resolution)
+
+
+def pose_camera(pose: Pose, resolution: int = 512) -> Camera:
+    """The square camera of a free-space `Pose` (its eye, direction, fov and up hint),
+    ``resolution`` pixels a side; its target is one unit ahead of the eye."""
+    right, cam_up = _basis(pose.direction, pose.up)
+    target = pose.eye + pose.direction
+    return Camera(pose.eye, target, pose.fov, check_side(resolution), right, cam_up, pose.direction)
+
+
+def frustum_solid_angle(fov: float) -> float:
+    """Solid angle of a square image's frustum of full angle ``fov`` (degrees) each way:
+    4 asin(sin^2(fov / 2)) (a rectangular pyramid of half-angles a, b: 4 asin(sin a sin b))."""
+    s = np.sin(np.radians(fov) / 2)
+    return float(4.0 * np.arcsin(s * s))
 
 
 def _basis(fwd: np.ndarray, up: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:

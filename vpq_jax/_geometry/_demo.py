@@ -3,8 +3,9 @@
 ``"mug"``: a hollow cup with wall thickness, open at the top, and a handle on the +x side:
 the view matters (from above you see into it, from the side the handle shows or hides).
 ``"blocks"``: a few boxes and cylinders on a ground slab, so objects occlude each other.
-Both stand on the xz plane with +y up, the cameras' default up, so side views are upright.
-Both are deterministic and free of degenerate faces.
+``"town"``: streets between blocks of buildings, for cameras inside a scene (`_town`).
+All stand on the xz plane with +y up, the cameras' default up, so side views are upright.
+All are deterministic and free of degenerate faces.
 """
 
 from __future__ import annotations
@@ -12,7 +13,9 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-DEMO_KINDS = ("mug", "blocks")
+from ._town import town
+
+DEMO_KINDS = ("mug", "blocks", "town")
 
 # mug proportions (outer radius 1)
 _RADIUS = 1.0
@@ -27,7 +30,8 @@ _Z_TO_Y = trimesh.transformations.rotation_matrix(-np.pi / 2, [1, 0, 0])
 
 
 def demo_mesh(kind: str = "mug") -> trimesh.Trimesh:
-    """A built-in demo mesh: ``"mug"`` (~2k faces) or ``"blocks"`` (~0.5k faces).
+    """A built-in demo mesh: ``"mug"`` (~2k faces), ``"blocks"`` (~0.5k faces) or
+    ``"town"`` (`_town.town`).
 
     Raises:
         ValueError: ``kind`` is not one of `DEMO_KINDS`.
@@ -36,6 +40,8 @@ def demo_mesh(kind: str = "mug") -> trimesh.Trimesh:
         return _mug()
     if kind == "blocks":
         return _blocks()
+    if kind == "town":
+        return town()
     valid = ", ".join(repr(k) for k in DEMO_KINDS)
     raise ValueError(f"unknown demo mesh {kind!r}: valid kinds are {valid}")
 

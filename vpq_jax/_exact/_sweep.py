@@ -113,8 +113,9 @@ def kl_error(view: ExactView, q: Float[np.ndarray, " faces"]) -> float:
     conv = view.converged_view()
     if not np.any(conv.solid_angles > 0):
         return 0.0
+    total = conv.background + float(conv.solid_angles.sum())  # 4 pi, or a pose's frustum
     fine, coarse, rss = (
-        np.asarray(x, np.float64)[2] for x in _step_terms(conv.solid_angles, conv.step, q)
+        np.asarray(x, np.float64)[2] for x in _step_terms(conv.solid_angles, conv.step, q, total)
     )
     with np.errstate(invalid="ignore"):
         err = abs(fine - coarse) + rss + ERROR_FLOOR * abs(fine)
@@ -147,7 +148,7 @@ def compile_scores(mesh: Mesh) -> None:
     _scores.lower(
         zeros, np.asarray(0.0), np.zeros(f, np.int64), 1.0, mesh.area_fractions, ~mesh.degenerate
     ).compile()
-    _step_terms.lower(zeros, zeros, mesh.area_fractions).compile()
+    _step_terms.lower(zeros, zeros, mesh.area_fractions, 4.0 * np.pi).compile()
 
 
 def _scores_of(mesh: Mesh, view: ExactView) -> dict[str, float]:

@@ -31,6 +31,7 @@ _EXPORTS = {
     "Mesh": "_geometry._mesh",
     "load_mesh": "_geometry._mesh",
     "SoftModel": "_soft._model",
+    "FreeModel": "_soft._free",
     "MAXIMISE": "_measures._registry",
     "exact_sweep": "_exact._sweep",
     "view_measures": "_exact._sweep",
@@ -127,6 +128,7 @@ if TYPE_CHECKING:  # explicit re-exports for type checkers and IDEs
         select_views as select_views,
     )
     from ._search._verify import VerifyReport as VerifyReport, verify as verify
+    from ._soft._free import FreeModel as FreeModel
     from ._soft._model import SoftModel as SoftModel
 
 try:

@@ -104,11 +104,13 @@ def pose_camera(pose: Pose, resolution: int = 512) -> Camera:
     return Camera(pose.eye, target, pose.fov, check_side(resolution), right, cam_up, pose.direction)
 
 
-def frustum_solid_angle(fov: float) -> float:
+def frustum_solid_angle(fov, xp=np):
     """Solid angle of a square image's frustum of full angle ``fov`` (degrees) each way:
-    4 asin(sin^2(fov / 2)) (a rectangular pyramid of half-angles a, b: 4 asin(sin a sin b))."""
-    s = np.sin(np.radians(fov) / 2)
-    return float(4.0 * np.arcsin(s * s))
+    4 asin(sin^2(fov / 2)) (a rectangular pyramid of half-angles a, b: 4 asin(sin a sin b));
+    ``xp=jnp`` for a traced fov (the free-space soft model)."""
+    s = xp.sin(xp.radians(fov) / 2)
+    out = 4.0 * xp.arcsin(s * s)
+    return float(out) if xp is np else out
 
 
 def _basis(fwd: np.ndarray, up: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:

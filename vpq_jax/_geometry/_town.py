@@ -31,15 +31,17 @@ _SLAB = 1.0  # thickness of the ground slab, m
 _SEED = 7
 
 
-def town(blocks: int = BLOCKS) -> trimesh.Trimesh:
+def town(blocks: int = BLOCKS, crown: int = 2) -> trimesh.Trimesh:
     """The town: a ground slab, ``blocks`` x ``blocks`` blocks of buildings, and street
-    furniture (`BLOCKS` = 3 by default: ~5k faces; 1 gives a small scene for tests)."""
+    furniture (`BLOCKS` = 3 by default: ~5k faces; 1 gives a small scene for tests). The
+    trees' crowns are icospheres of ``crown`` subdivisions (20 4^crown faces each: 5 gives
+    a town of ~250k faces, for benchmarks at scale)."""
     rng = np.random.default_rng(_SEED)
     parts = [_ground(blocks)]
     for i in range(blocks):
         for k in range(blocks):
             parts += _block(_block_origin(i, blocks), _block_origin(k, blocks), rng)
-    parts += _furniture(rng, blocks)
+    parts += _furniture(rng, blocks, crown)
     mesh = trimesh.util.concatenate(parts)
     mesh.metadata["name"] = "demo:town"
     return mesh
@@ -100,7 +102,7 @@ def _block(x0: float, z0: float, rng: np.random.Generator) -> list[trimesh.Trime
     return parts
 
 
-def _furniture(rng: np.random.Generator, blocks: int) -> list[trimesh.Trimesh]:
+def _furniture(rng: np.random.Generator, blocks: int, crown: int) -> list[trimesh.Trimesh]:
     """Trees, lamp posts and parked cars along the streets."""
     parts = []
     for s in range(blocks + 1):
@@ -109,7 +111,7 @@ def _furniture(rng: np.random.Generator, blocks: int) -> list[trimesh.Trimesh]:
             mid = _block_origin(j, blocks) + 0.5 * BLOCK
             side = 0.5 * STREET - 0.8
             # along x-streets (z = line) and z-streets (x = line), one of each per block
-            parts.append(_tree(np.array([mid - 6.0, 0.0, line + side])))
+            parts.append(_tree(np.array([mid - 6.0, 0.0, line + side]), crown))
             parts.append(_post(np.array([line - side, 0.0, mid + 5.0])))
             turn = float(rng.uniform(-0.1, 0.1))
             car = np.array([mid + 4.0, 0.0, line - side + 0.2])
@@ -117,13 +119,13 @@ def _furniture(rng: np.random.Generator, blocks: int) -> list[trimesh.Trimesh]:
     return parts
 
 
-def _tree(at: np.ndarray) -> trimesh.Trimesh:
+def _tree(at: np.ndarray, crown: int) -> trimesh.Trimesh:
     trunk = _upright(
         trimesh.creation.cylinder(radius=0.2, height=3.0, sections=12), at + [0, 1.3, 0]
     )
-    crown = trimesh.creation.icosphere(subdivisions=2, radius=1.6)
-    crown.apply_translation(at + [0.0, 4.0, 0.0])
-    return trimesh.util.concatenate([trunk, crown])
+    top = trimesh.creation.icosphere(subdivisions=crown, radius=1.6)
+    top.apply_translation(at + [0.0, 4.0, 0.0])
+    return trimesh.util.concatenate([trunk, top])
 
 
 def _post(at: np.ndarray) -> trimesh.Trimesh:

@@ -65,13 +65,14 @@ def finite_gradients(model: FreeModel, poses: list) -> tuple[int, int]:
     ok = 0
     for a in range(0, len(poses), CHUNK):
         chunk = poses[a : a + CHUNK]
-        chunk += chunk[-1:] * (CHUNK - len(chunk))  # one shape: one compilation
+        real = len(chunk)
+        chunk += chunk[-1:] * (CHUNK - real)  # one shape: one compilation
         x = jnp.asarray(np.stack([p.array for p in chunk]), jnp.float32)
         fov = jnp.asarray([p.fov for p in chunk], jnp.float32)
         m, g = (np.asarray(v) for v in both(x, fov))
         # a frame that sees nothing has KL +inf and no gradient: count the finite values'
         good = np.isfinite(m)[:, :, None] <= np.isfinite(g)
-        ok += int(good.all(axis=(1, 2)).sum())
+        ok += int(good.all(axis=(1, 2))[:real].sum())
     return ok, len(poses)
 
 

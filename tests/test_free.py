@@ -102,3 +102,11 @@ def test_soft_ranks_poses_as_the_exact_pass_does(small_town):
         assert ok.sum() >= 40
         rho = spearmanr(ex[ok], sv[ok]).correlation
         assert rho >= 0.9, (name, rho)
+
+
+def test_a_region_without_free_space_is_an_error(small_town):
+    # a box inside the block's first building: every point is inside a solid
+    with pytest.raises(vq.CameraError, match="holds no free space"):
+        FreeModel.build(small_town, region=([-11.0, 1.0, -11.0], [-3.0, 4.0, -3.0]), probes=16)
+    with pytest.raises(vq.CameraError, match="lo < hi on every axis"):
+        FreeModel.build(small_town, region=([0.0, 1.0, 0.0], [5.0, 1.0, 5.0]), probes=16)

@@ -34,6 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int, UInt8
 
+from .._errors import CameraError
 from .._exact._clearance import clearance_of
 from .._exact._view import free_space, renderer
 from .._geometry._camera import frustum_solid_angle
@@ -100,15 +101,22 @@ def probe_points(
     """``count`` points in free space in the box [lo, hi] (mesh units): stratified in a
     grid of about ``count`` cells over the box's free part (a point per cell, jittered,
     seeded), kept where they are outside every solid and at least ``clearance`` from every
-    surface. `ValueError` if the box holds no free space."""
+    surface. `CameraError` if the box holds no free space."""
     rng = np.random.default_rng(seed)
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    if lo.shape != (3,) or hi.shape != (3,) or not np.all(np.isfinite(lo) & np.isfinite(hi)):
+        raise CameraError(f"a region is two finite points (lo, hi) of shape (3,), got {lo}, {hi}")
+    if not np.all(lo < hi):
+        raise CameraError(
+            f"a region needs lo < hi on every axis, got {lo.tolist()} and {hi.tolist()}"
+        )
     trial = rng.uniform(lo, hi, size=(max(4 * count, 256), 3))
     fs = free_space(mesh, trial)
     free = ~fs.inside & (fs.distance >= clearance)
     if not free.any():
-        raise ValueError(
-            "the region holds no free space (every point is inside a solid or too near a surface)"
+        raise CameraError(
+            f"the region {lo.tolist()} .. {hi.tolist()} holds no free space: every one of "
+            f"{len(trial)} points tried is inside a solid or within {clearance:.4g} of a surface"
         )
     share = free.mean()
     cells = max(1, int(round((count / share) ** (1 / 3))))

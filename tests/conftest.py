@@ -25,6 +25,8 @@ SLOW_FILES_FIRST = (
     "test_batch.py",
     "test_path.py",
     "test_kernel.py",
+    "test_free.py",
+    "test_pose.py",
     "test_best_view.py",
     "test_empty_views.py",
     "test_soft.py",

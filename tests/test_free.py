@@ -86,14 +86,13 @@ def test_gradients_are_finite_at_many_valid_poses(small_town, model64):
     assert np.all(np.isfinite(np.asarray(g)))
 
 
-def test_soft_ranks_poses_as_the_exact_pass_does(small_town):
+def test_soft_ranks_poses_as_the_exact_pass_does(small_town, model64):
     # independent computation: the converged exact pass from each pose
-    model = FreeModel.build(small_town, region=REGION, probes=512)
     poses = _poses(small_town, 50, seed=4)
-    f = jax.jit(jax.vmap(model.measures))
-    e = jnp.asarray(np.stack([p.eye for p in poses]), jnp.float32)
-    d = jnp.asarray(np.stack([p.direction for p in poses]), jnp.float32)
-    soft = f(e, d, jnp.asarray([p.fov for p in poses], jnp.float32))
+    f = jax.jit(jax.vmap(model64.measures))
+    e = jnp.asarray(np.stack([p.eye for p in poses]))
+    d = jnp.asarray(np.stack([p.direction for p in poses]))
+    soft = f(e, d, jnp.asarray([p.fov for p in poses]))
     exact = [vq.view_measures(small_town, vq.exact_view(small_town, p)) for p in poses]
     for name in ("kl", "entropy_background"):
         ex = np.array([m[name] for m in exact])

@@ -88,11 +88,7 @@ def piece_table(mesh: Mesh, tri: Float[np.ndarray, "k 3 3"], dtype) -> FaceTable
     verts = tri.reshape(-1, 3)
     faces = np.arange(3 * k).reshape(k, 3)
     face_rows(verts, faces, np.arange(k), np.zeros(k, bool), mesh.center, float(mesh.radius), out)
-    rows, r = {}, 0
-    for name, n in ROWS:
-        rows[name] = jnp.asarray(out[r] if n == 1 else out[r : r + n], dtype)
-        r += n
-    return FaceTable(**rows)
+    return FaceTable.of_rows(out, dtype)
 
 
 def probe_points(
@@ -159,8 +155,8 @@ def _smoothstep(t: Array) -> Array:
 
 class FreeModel(eqx.Module):
     """The soft model of a mesh for free-space poses (module docstring). Build with
-    `FreeModel.build`; query `solid_angles`, `background` and `measures` with an eye (3,)
-    and a direction (3,) in world coordinates, and a fov in degrees."""
+    `FreeModel.build`; query `solid_angles` and `measures` with an eye (3,) and a
+    direction (3,) in world coordinates, and a fov in degrees."""
 
     table: FaceTable  # the pieces' rows, bounding-sphere frame
     owner: Int[Array, " k"]

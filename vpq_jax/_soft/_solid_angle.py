@@ -91,6 +91,13 @@ class FaceTable(eqx.Module):
         face_rows(
             mesh.vertices, mesh.faces, idx, mesh.degenerate, mesh.center, float(mesh.radius), out
         )
+        return FaceTable.of_rows(out, dtype)
+
+    @staticmethod
+    def of_rows(out: np.ndarray, dtype) -> FaceTable:
+        """The table of `_solid_angle_numba.face_rows`'s output ``out`` (its `ROWS`)."""
+        from ._solid_angle_numba import ROWS
+
         rows, r = {}, 0
         for name, k in ROWS:
             rows[name] = jnp.asarray(out[r] if k == 1 else out[r : r + k], dtype)

@@ -26,6 +26,7 @@ SLOW_FILES_FIRST = (
     "test_path.py",
     "test_kernel.py",
     "test_free.py",
+    "test_free_search.py",
     "test_pose.py",
     "test_best_view.py",
     "test_empty_views.py",

@@ -51,6 +51,8 @@ _EXPORTS = {
     "camera_path": "_path._camera_path",
     "smooth_path": "_path._camera_path",
     "PathWeights": "_path._terms",
+    "FreePath": "_path._free_path",
+    "FreePathWeights": "_path._free_path",
     "BatchOptions": "_batch._job",
     "BatchResult": "_batch._run",
     "LocalPool": "_batch._pool",
@@ -120,6 +122,7 @@ if TYPE_CHECKING:  # explicit re-exports for type checkers and IDEs
         camera_path as camera_path,
         smooth_path as smooth_path,
     )
+    from ._path._free_path import FreePath as FreePath, FreePathWeights as FreePathWeights
     from ._path._terms import PathWeights as PathWeights
     from ._search._best_view import BestView as BestView, best_view as best_view
     from ._search._select import (

@@ -372,7 +372,27 @@ class Search:
     key: str
     check: Callable[[argparse.Namespace], None]
     run: Callable[[Any, argparse.Namespace, Any, str], dict[str, Any]]
-    files: tuple[str, ...]
+    files: tuple[str, ...] | Callable[[argparse.Namespace], tuple[str, ...]]
+
+
+def parse_region(text: str, name: str = "--region") -> tuple[list[float], list[float]]:
+    """``"xmin,ymin,zmin,xmax,ymax,zmax"`` -> (lo, hi); `ValueError` naming ``name``."""
+    try:
+        v = [float(p) for p in text.split(",")]
+    except ValueError:
+        v = []
+    if len(v) != 6 or not all(abs(x) < float("inf") for x in v):
+        raise ValueError(f"{name} must be six finite numbers xmin,ymin,zmin,xmax,ymax,zmax, "
+                         f"got {text!r}")  # fmt: skip
+    return v[:3], v[3:]
+
+
+def add_clearance(p: Any, what: str) -> None:
+    p.add_argument(
+        "--clearance", type=float, default=None,
+        help=f"{what}: least distance from an eye to any surface, in the mesh's units "
+        "(default: 0.5 %% of the bounding radius)",
+    )  # fmt: skip
 
 
 def search_job(args: argparse.Namespace, searches: Sequence[Search]) -> int:
@@ -401,6 +421,6 @@ def search_job(args: argparse.Namespace, searches: Sequence[Search]) -> int:
         for search in searches:
             # the shared stages' times, in the record the search writes as result.json
             records[search.key] = search.run(mesh, args, model, tmp, shared)
-    names = [f for search in searches for f in search.files]
+    names = [f for s in searches for f in (s.files(args) if callable(s.files) else s.files)]
     finish(args, records if len(records) > 1 else next(iter(records.values())), names, t0)
     return 0

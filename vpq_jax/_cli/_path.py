@@ -62,7 +62,10 @@ def run(args: argparse.Namespace) -> int:
 
 def add_path_options(p, out: str) -> None:
     """The options ``vpq path`` and ``vpq smooth`` share."""
-    p.add_argument("--measure", choices=PATH_MEASURES, default="kl", help="default kl")
+    p.add_argument(
+        "--measure", choices=PATH_MEASURES, default=None,
+        help="default kl (entropy for free-space poses)",
+    )  # fmt: skip
     add_distance(p, None, "eye distance / radius (default 3, or the keyframes' / input's)")
     p.add_argument("--max-steps", type=int, default=300, help="solver steps (default 300)")
     p.add_argument(
@@ -79,6 +82,28 @@ def add_path_options(p, out: str) -> None:
 def read_eyes(path: str) -> np.ndarray:
     """Eyes (T, 3) from a path.json (its "eyes"), a JSON list of [x, y, z], or a text file
     of x y z rows (spaces or commas)."""
+    return read_path(path, poses=False)
+
+
+def _json_rows(data) -> np.ndarray:
+    """Rows of a JSON path: {"eyes": [...], "directions": [...]} (a path.json), a list of
+    {"eye": ..., "direction": ...} (`Pose.to_dict`), or a list of rows."""
+    if isinstance(data, dict):
+        if "eyes" not in data:
+            raise TypeError("a JSON object needs an 'eyes' entry")
+        eyes = np.asarray(data["eyes"], dtype=np.float64)
+        if data.get("directions") is None:
+            return eyes
+        return np.hstack([eyes, np.asarray(data["directions"], dtype=np.float64)])
+    if isinstance(data, list) and data and all(isinstance(d, dict) for d in data):
+        return np.asarray([list(d["eye"]) + list(d["direction"]) for d in data], np.float64)
+    return np.asarray(data, dtype=np.float64)
+
+
+def read_path(path: str, poses: bool = True) -> np.ndarray:
+    """Eyes (T, 3), or with ``poses`` free-space poses (T, 6) of eye and direction, from
+    JSON (a path.json, a list of rows, a list of poses) or text rows of x y z (dx dy dz),
+    spaces or commas."""
     try:
         with open(path, encoding="utf-8") as fh:
             text = fh.read()
@@ -88,21 +113,21 @@ def read_eyes(path: str) -> np.ndarray:
         raise ValueError(f"{path} is not UTF-8 text (JSON or rows of x y z numbers)") from None
     if not text.strip():
         raise ValueError(f"{path} is empty: it must hold eyes (JSON or rows of x y z numbers)")
+    widths = (3, 6) if poses else (3,)
+    what = "[x, y, z] or [x, y, z, dx, dy, dz]" if poses else "[x, y, z]"
     try:
-        data = json.loads(text)
-        if isinstance(data, dict):
-            if "eyes" not in data:
-                raise TypeError("a JSON object needs an 'eyes' entry")
-            data = data["eyes"]
-        eyes = np.asarray(data, dtype=np.float64)
+        eyes = _json_rows(json.loads(text))
+        if not poses and eyes.ndim == 2 and eyes.shape[1] == 6:
+            eyes = eyes[:, :3]  # keyframes from a free path's JSON: its eyes
     except json.JSONDecodeError:
         eyes = _rows(path, text)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{path}: eyes must be a list of [x, y, z]: {exc}") from None
+    except (TypeError, ValueError, KeyError) as exc:
+        raise ValueError(f"{path}: eyes must be a list of {what}: {exc}") from None
     if eyes.size == 0:
         raise ValueError(f"{path} holds no eyes")
-    if eyes.ndim != 2 or eyes.shape[1] != 3:
-        raise ValueError(f"{path}: eyes must have shape (T, 3), got {eyes.shape}")
+    if eyes.ndim != 2 or eyes.shape[1] not in widths:
+        shapes = " or ".join(f"(T, {w})" for w in widths)
+        raise ValueError(f"{path}: eyes must have shape {shapes}, got {eyes.shape}")
     if not np.all(np.isfinite(eyes)):
         raise ValueError(f"{path}: eyes contain NaN or inf")
     return eyes
@@ -202,7 +227,7 @@ def _optimise(mesh, model, args: argparse.Namespace, *, keyframes, eyes):
         f"{mesh.name}: {'smooth' if smooth else 'path'}", stages + ["exact"], not args.quiet
     )
     common = dict(
-        measure=args.measure,
+        measure="kl" if args.measure is None else args.measure,
         distance=args.distance,
         max_steps=args.max_steps,
         model=model,

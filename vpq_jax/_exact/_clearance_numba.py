@@ -55,13 +55,13 @@ def _closest_sq(px, py, pz, tri, k):
     return qx * qx + qy * qy + qz * qz
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, parallel=True)
 def nearest(tri, centre, reach, points, dist, face):
     """``dist[j]``, ``face[j]``: the distance from ``points[j]`` to the nearest of the
     triangles ``tri`` (F, 3, 3) and that triangle (-1 if there is none). ``centre`` (F, 3)
     and ``reach`` (F,) bound each triangle by a sphere, so a triangle whose sphere is
     farther than the best distance so far is skipped."""
-    for j in range(points.shape[0]):
+    for j in nb.prange(points.shape[0]):
         px, py, pz = points[j, 0], points[j, 1], points[j, 2]
         best, arg = np.inf, -1
         for k in range(tri.shape[0]):
@@ -76,13 +76,13 @@ def nearest(tri, centre, reach, points, dist, face):
         face[j] = arg
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, parallel=True)
 def winding(tri, sign, points, out):
     """``out[j]`` = sum over the triangles with ``sign[k] != 0`` of sign[k] times their
     signed solid angle from ``points[j]`` (`_converged_numba.signed_solid_angle`), over
     4 pi: the generalised winding number, 1 inside a closed surface whose normals point
     out, 0 outside."""
-    for j in range(points.shape[0]):
+    for j in nb.prange(points.shape[0]):
         total = 0.0
         for k in range(tri.shape[0]):
             if sign[k] != 0:

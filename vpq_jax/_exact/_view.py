@@ -442,3 +442,24 @@ def free_space(mesh: Mesh, points: Float[np.ndarray, "n 3"]) -> FreeSpace:
     free space when it is outside every solid and at least the clearance from surfaces)."""
     rend = renderer(mesh)
     return free_space_of(mesh, rend.triangles(), rend.geometry().sealed, points)
+
+
+def segments_blocked(
+    mesh: Mesh, a: Float[np.ndarray, "n 3"], b: Float[np.ndarray, "n 3"]
+) -> np.ndarray:
+    """(n,) bool: whether the segment from ``a[i]`` to ``b[i]`` (mesh units) passes
+    through a surface: one Embree occlusion ray each, in the bounding-sphere frame, over
+    the whole segment (a segment of length 0 is never blocked)."""
+    a = mesh.local(np.asarray(a, np.float64).reshape(-1, 3))
+    d = mesh.local(np.asarray(b, np.float64).reshape(-1, 3)) - a
+    dist = np.linalg.norm(d, axis=1)
+    some = dist > 0
+    out = np.zeros(len(a), bool)
+    if some.any():
+        u = d[some] / dist[some, None]
+        hit = renderer(mesh).scene.run(
+            a[some].astype(np.float32), u.astype(np.float32),
+            dists=dist[some].astype(np.float32), query="OCCLUDED",
+        )  # fmt: skip
+        out[some] = np.asarray(hit) >= 0
+    return out

@@ -136,13 +136,16 @@ def _post(at: np.ndarray) -> trimesh.Trimesh:
     return trimesh.util.concatenate([pole, lamp])
 
 
-def walkthrough(frames: int = 80, seed: int = 0) -> Float[np.ndarray, "frames 6"]:
-    """A recorded-looking loop around the central block along the streets' centre lines at
-    eye height: rows of eye (3) and viewing direction (3, unit), looking ahead, with
-    `JITTER` street widths of positional and `TURN` degrees of directional noise
-    (``seed``). Some jittered frames come close to a wall or enter a parked car; smoothing
-    repairs them."""
-    lo, hi = street_centre(1), street_centre(2)
+def walkthrough(
+    frames: int = 80, seed: int = 0, blocks: int = BLOCKS
+) -> Float[np.ndarray, "frames 6"]:
+    """A recorded-looking loop around the central block (of a town of ``blocks`` blocks a
+    side) along the streets' centre lines at eye height: rows of eye (3) and viewing
+    direction (3, unit), looking ahead, with `JITTER` street widths of positional and
+    `TURN` degrees of directional noise (``seed``). Some jittered frames come close to a
+    wall or enter a parked car; smoothing repairs them."""
+    c = blocks // 2
+    lo, hi = street_centre(c, blocks), street_centre(c + 1, blocks)
     corners = np.array([[lo, lo], [hi, lo], [hi, hi], [lo, hi]])
     t = np.arange(frames) / frames * 4.0
     k = np.floor(t).astype(int)

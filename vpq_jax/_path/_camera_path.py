@@ -29,6 +29,7 @@ from jaxtyping import Array, Bool, Float, Int
 
 from .._errors import VPQError, check_int, check_resolution
 from .._geometry._mesh import Mesh, load_mesh
+from .._geometry._pose import Pose
 from .._geometry._viewpoints import check_eye, sphere_points
 from .._measures._registry import PATH_MEASURES
 from .._progress import Report, reporter
@@ -39,6 +40,7 @@ from .._soft._backend._choose import path_backend
 from .._soft._model import SoftModel
 from . import _objective as po, _terms as pt
 from ._exact import exact_frames
+from ._free_path import free_camera_path, smooth_free_path
 from ._orient import up_vectors
 from ._tour import great_circle_path, tour_order, unit
 
@@ -572,8 +574,8 @@ def camera_path(
     views=None,
     keyframes=None,
     frames: int = 120,
-    closed: bool = True,
-    measure: str = "kl",
+    closed: bool | None = None,
+    measure: str | None = None,
     distance=None,
     weights: pt.PathWeights | dict | None = None,
     model: SoftModel | None = None,
@@ -585,8 +587,12 @@ def camera_path(
     resolution: int | str = "auto",
     errors: bool = True,
     progress: bool | Callable | None = None,
+    region=None,
+    clearance: float | None = None,
 ) -> CameraPath:
     """An exploration path around ``mesh``, optimised by gradient.
+
+    With ``region`` = (lo, hi), frames are free-space poses (`_free_path.free_camera_path`).
 
     The initial path runs along great circles through ``views`` in a short tour order
     (nearest neighbour, then 2-opt), or through ``keyframes`` in their given order, at an
@@ -615,14 +621,29 @@ def camera_path(
         errors: estimate each exact value's error (for an item buffer this computes the
             converged views too).
         progress: `vpq_jax._progress.reporter`'s: ``progress(stage, 0, 0)`` as each stage
-            ("build", "select", "normalise", "optimise", "exact") starts, or True for
-            stderr (a callable of one argument gets the stage name, as in earlier
-            releases).
+            ("build", "select", "normalise", "optimise", "exact") starts, or True.
 
     Raises:
         VPQError: bad counts, measure, weights or distances; `CameraError` for a keyframe
         inside the bounding sphere; `MeshError` for bad meshes.
     """
+    if region is not None:
+        return _free_camera_path(
+            mesh, region, views, keyframes, frames, closed, measure, clearance, weights,
+            model, solver, max_steps, exact, resolution, progress, distance,
+        )  # fmt: skip
+    closed, measure = _object_defaults(clearance, closed, measure)
+    return around_object(
+        mesh, views, keyframes, frames, closed, measure, distance, weights, model, solver,
+        max_steps, coverage_frames, exact, exact_initial, resolution, errors, progress,
+    )  # fmt: skip
+
+
+def around_object(
+    mesh, views, keyframes, frames, closed, measure, distance, weights, model, solver,
+    max_steps, coverage_frames, exact, exact_initial, resolution, errors, progress,
+) -> CameraPath:  # fmt: skip
+    """`camera_path` around an object (its docstring)."""
     t_start = time.perf_counter()
     frames = check_int("frames", frames, 3)
     s = path_settings(
@@ -652,23 +673,40 @@ def smooth_path(
     eyes,
     *,
     closed: bool = False,
-    measure: str = "kl",
+    measure: str | None = None,
     distance=None,
     weights: pt.PathWeights | dict | None = None,
     model: SoftModel | None = None,
     solver: optx.AbstractMinimiser | None = None,
-    max_steps: int = 300,
+    max_steps: int | None = None,
     coverage_frames: int = COVERAGE_FRAMES,
     exact: bool = True,
     exact_initial: bool = False,
     resolution: int | str = "auto",
     errors: bool = True,
     progress: bool | Callable | None = None,
+    clearance: float | None = None,
 ) -> CameraPath:
     """Smooth a given (recorded, jittery) path ``eyes`` (T, 3) while keeping its view
     quality: the objective of `camera_path` plus the ``anchor`` term (distance from the
     input), started from the input. ``distance`` defaults to the shell spanned by the
-    input's distances. Other arguments as in `camera_path`."""
+    input's distances. Other arguments as in `camera_path`.
+
+    Free-space poses (a sequence of `Pose`, or (T, 6) rows of eye and direction) are
+    smoothed by `vpq_jax._path._free_path.smooth_free_path` (a `FreePath` result, with
+    ``.eyes`` and ``.directions``): eyes and directions together, frames that break the
+    rules repaired and counted, ``clearance`` (default 0.5 % of the bounding radius) at
+    every frame and no segment through geometry, both checked exactly; the default
+    measure is "entropy"."""
+    if is_pose_path(eyes):
+        return _smooth_free(
+            mesh, eyes, closed, measure, clearance, weights, model, solver, max_steps, exact,
+            exact_initial, resolution, progress, distance,
+        )  # fmt: skip
+    if clearance is not None:
+        raise VPQError("clearance is for free-space paths: give poses (T, 6) or Pose objects")
+    measure = "kl" if measure is None else measure
+    max_steps = 300 if max_steps is None else max_steps
     t_start = time.perf_counter()
     s = path_settings(
         measure, weights, solver, max_steps, coverage_frames, exact, exact_initial, resolution,
@@ -687,3 +725,56 @@ def smooth_path(
     fixed, keys = np.zeros(len(e), bool), np.zeros(0, int)
     start = path_start(mesh, unit(rel), dist, fixed, keys, (lo, hi), closed, anchored=True)
     return optimise_path(mesh, model, start, s, report, t_start, timings)
+
+
+def is_pose_path(poses) -> bool:
+    """Whether a path is given as free-space poses: `Pose` objects or (T, 6) rows."""
+    if isinstance(poses, Pose) or (
+        isinstance(poses, (list, tuple)) and poses and isinstance(poses[0], Pose)
+    ):
+        return True
+    try:
+        return np.asarray(poses, dtype=np.float64).shape[-1:] == (6,)
+    except (TypeError, ValueError):
+        return False
+
+
+def _free_only(distance) -> None:
+    if distance is not None:
+        raise VPQError("distance is for object-centred paths, not free-space poses")
+
+
+def _smooth_free(
+    mesh, poses, closed, measure, clearance, weights, model, solver, max_steps, exact,
+    exact_initial, resolution, progress, distance,
+):  # fmt: skip
+    _free_only(distance)
+    return smooth_free_path(
+        load_mesh(mesh), poses, closed=closed, measure=measure, clearance=clearance,
+        weights=weights, model=model, solver=solver,
+        max_steps=200 if max_steps is None else max_steps, exact=exact,
+        exact_initial=exact_initial, resolution=resolution, progress=progress,
+    )  # fmt: skip
+
+
+def _free_camera_path(
+    mesh, region, views, keyframes, frames, closed, measure, clearance, weights, model,
+    solver, max_steps, exact, resolution, progress, distance,
+):  # fmt: skip
+    _free_only(distance)
+    if views is not None:
+        raise VPQError("a camera path in a region goes through keyframes, not views")
+    return free_camera_path(
+        load_mesh(mesh), region, keyframes, frames=frames,
+        closed=False if closed is None else closed, measure=measure, clearance=clearance,
+        weights=weights, model=model, solver=solver, max_steps=min(max_steps, 200),
+        exact=exact, resolution=resolution, progress=progress,
+    )  # fmt: skip
+
+
+def _object_defaults(clearance, closed, measure) -> tuple[bool, str]:
+    """`camera_path`'s defaults around an object (a closed path, KL); a clearance is
+    refused (it is for free-space paths)."""
+    if clearance is not None:
+        raise VPQError("clearance is for free-space paths: give region=(lo, hi) or poses")
+    return True if closed is None else bool(closed), "kl" if measure is None else measure

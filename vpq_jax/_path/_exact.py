@@ -63,6 +63,19 @@ def render_frames(
     return out
 
 
+def render_poses(
+    mesh: Mesh, poses: list, size: int = 256, progress: Callable[[int, int], None] | None = None
+) -> np.ndarray:
+    """Shaded renders (T, size, size, 3) uint8 of free-space poses (`vq.Pose`)."""
+    out = np.empty((len(poses), size, size, 3), np.uint8)
+    for i, pose in enumerate(poses):
+        view = next(exact_views(mesh, [pose], resolution=size))
+        out[i] = np.round(255 * shade(mesh, view)).astype(np.uint8)
+        if progress is not None:
+            progress(i + 1, len(poses))
+    return out
+
+
 def seen_fraction(mesh: Mesh, pixel_counts: Float[np.ndarray, "views faces"]) -> float:
     """Fraction of the (non-degenerate) surface area seen by any of the views."""
     area = np.where(mesh.degenerate, 0.0, mesh.face_areas)

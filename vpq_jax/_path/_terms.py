@@ -84,7 +84,7 @@ def smoothness(u: Float[Array, "T 3"], closed: bool) -> Float[Array, ""]:
     return jnp.mean(jnp.sum(d2 * d2, axis=-1)) * intervals(u.shape[0], closed) ** 4 / TWO_PI_4
 
 
-def _norm(x: Array, axis: int = -1) -> Array:
+def norm(x: Array, axis: int = -1) -> Array:
     """|x| with a finite gradient at x = 0 (double where)."""
     sq = jnp.sum(x * x, axis=axis)
     ok = sq > 1e-30
@@ -94,7 +94,7 @@ def _norm(x: Array, axis: int = -1) -> Array:
 def step_lengths(u: Float[Array, "T 3"], closed: bool) -> Float[Array, " steps"]:
     nxt = jnp.roll(u, -1, axis=0) if closed else u[1:]
     cur = u if closed else u[:-1]
-    return _norm(nxt - cur)
+    return norm(nxt - cur)
 
 
 def speed_variation(u: Float[Array, "T 3"], closed: bool) -> Float[Array, ""]:
@@ -113,7 +113,7 @@ def returns(
     u: Float[Array, "T 3"], closed: bool, gap: int | Array, reach: Float[Array, ""]
 ) -> Float[Array, ""]:
     far = jnp.asarray(time_gaps(u.shape[0], closed)) >= gap
-    d = _norm(u[:, None] - u[None])
+    d = norm(u[:, None] - u[None])
     pen = jnp.square(jnp.maximum(1.0 - d / reach, 0.0))
     return jnp.sum(jnp.where(far, pen, 0.0)) / u.shape[0]
 

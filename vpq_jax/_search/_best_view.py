@@ -41,9 +41,10 @@ import optimistix as optx
 from jaxtyping import Array, Float, Int
 
 from .._errors import EmptyViewError, VPQError, check_int, check_resolution
-from .._exact._sweep import best_index, compile_scores, kl_error, view_measures
+from .._exact._sweep import compile_scores, kl_error, view_measures
 from .._exact._view import ExactView, exact_view, renderer
 from .._geometry._mesh import Mesh, load_mesh
+from .._geometry._pose import DEFAULT_FOV
 from .._geometry._viewpoints import DEFAULT_DISTANCE_FACTOR, sphere_points
 from .._measures._formulas import kl
 from .._measures._registry import (
@@ -57,8 +58,11 @@ from .._progress import Report, reporter
 from .._soft._backend import _host
 from .._soft._backend._host import model_sums
 from .._soft._finish import finish, pixel_scale
+from .._soft._free import FreeModel
 from .._soft._model import SoftModel
 from . import _minimise, _vmi
+from ._region import region_best_view
+from ._result import BestView as BestView, choose
 from ._stages import Background, timed
 
 MEASURES = SEARCH_MEASURES  # `best_view`'s measures (the registry's searchable ones)
@@ -77,102 +81,6 @@ SEARCH_MASK_BYTES = 2**28
 # transients (~300 B per face kept, as much again while it runs) would raise the peak by
 # half. Smaller meshes prepare it in a thread from the start, where it costs no wall time.
 OVERLAP_FACES = 2**18
-
-
-@dataclasses.dataclass(frozen=True, eq=False)
-class BestView:
-    """Result of `best_view`. Eyes are world coordinates; values are the measure's own
-    (maximise entropy, entropy_background, heuristic; minimise kl, vmi).
-
-    Attributes:
-        eye, direction, distance: the winning eye, its unit direction from the bounding
-            sphere's centre and its distance in bounding radii.
-        value: soft value at ``eye``; exact_value: exact value (converged under
-            ``resolution="auto"``, else the item buffer's); exact_error: its error estimate
-            (`vpq_jax.view_measures`; for an item buffer, its distance from the converged
-            value plus that value's estimate; 0 for the heuristic, exact on its image's
-            pixels; NaN for VMI, which has no estimate); exact: every exact measure there,
-            with the ``"<measure>_error"`` estimates.
-        measure, maximise: the measure and whether larger is better.
-        start_eyes, start_values: (S, 3), (S,) the starts and their soft values.
-        final_eyes, final_values: (S, 3), (S,) where each start ended, soft values.
-        statuses: optimistix status of each start ("successful", "max_steps", ...).
-        iterations: (S,) solver steps per start.
-        trace: (S, max_steps + 1, 3) eyes after each step (rows past a start's last step
-            repeat its end point).
-        candidate_eyes, candidate_values, candidate_errors, candidate_soft_values: the
-            exactly re-scored eyes, their exact values, error estimates and soft values
-            (what `choose` decided by); the last one is the best coarse sample.
-        coarse_eyes, coarse_values: the coarse soft sweep (for sphere plots).
-        view: the exact view of ``eye``.
-        seconds: wall time of the call; timings: per stage (build, starts, optimise,
-            rescore), seconds.
-    """
-
-    eye: Float[np.ndarray, "3"]
-    direction: Float[np.ndarray, "3"]
-    distance: float
-    value: float
-    exact_value: float
-    exact_error: float
-    exact: dict[str, float]
-    measure: str
-    maximise: bool
-    start_eyes: Float[np.ndarray, "starts 3"]
-    start_values: Float[np.ndarray, " starts"]
-    final_eyes: Float[np.ndarray, "starts 3"]
-    final_values: Float[np.ndarray, " starts"]
-    statuses: list[str]
-    iterations: Int[np.ndarray, " starts"]
-    trace: Float[np.ndarray, "starts steps 3"]
-    candidate_eyes: Float[np.ndarray, "candidates 3"]
-    candidate_values: Float[np.ndarray, " candidates"]
-    candidate_errors: Float[np.ndarray, " candidates"]
-    candidate_soft_values: Float[np.ndarray, " candidates"]
-    coarse_eyes: Float[np.ndarray, "coarse 3"]
-    coarse_values: Float[np.ndarray, " coarse"]
-    view: ExactView
-    seconds: float
-    timings: dict[str, float]
-
-    def to_dict(self) -> dict:
-        """JSON-ready record (no per-step trace)."""
-        return {
-            "measure": self.measure,
-            "maximise": self.maximise,
-            "eye": self.eye.tolist(),
-            "direction": self.direction.tolist(),
-            "distance": self.distance,
-            "soft_value": self.value,
-            "exact_value": self.exact_value,
-            "exact_error": self.exact_error,
-            "exact": self.exact,
-            "starts": [
-                {
-                    "start": s.tolist(),
-                    "start_value": float(sv),
-                    "end": e.tolist(),
-                    "end_value": float(ev),
-                    "status": st,
-                    "iterations": int(it),
-                }
-                for s, sv, e, ev, st, it in zip(
-                    self.start_eyes,
-                    self.start_values,
-                    self.final_eyes,
-                    self.final_values,
-                    self.statuses,
-                    self.iterations,
-                    strict=True,
-                )
-            ],
-            "seconds": self.seconds,
-            "timings": self.timings,
-        }
-
-    def summary(self) -> dict:
-        """`to_dict` (its name before release 0.2)."""
-        return self.to_dict()
 
 
 def check_measure(measure: str) -> str:
@@ -343,31 +251,6 @@ def exact_value(
         values["vmi_error"] = kl_error(view, ref)  # the view's part (not the reference's)
     error = values.get(f"{measure}_error", 0.0)  # the heuristic is exact on its image
     return values[measure], float(error), values
-
-
-def choose(
-    values: Float[np.ndarray, " n"],
-    errors: Float[np.ndarray, " n"],
-    soft_values: Float[np.ndarray, " n"],
-    maximise: bool,
-    empty: np.ndarray | None = None,
-) -> int:
-    """The candidate `best_view` returns, from the exact ``values`` of the candidates, their
-    error estimates and their soft values: the best exact value (`_sweep.best_index`; a
-    view that sees nothing, ``empty``, only if all are), unless other candidates are tied
-    with it within the error bars, |a - b| <= err_a + err_b; then the one among those with
-    the best soft value (the first among equals). An error that is not known (NaN) counts
-    as 0: that candidate ties only with an equal value."""
-    v = np.asarray(values, np.float64).reshape(-1)
-    err = np.nan_to_num(np.abs(np.asarray(errors, np.float64).reshape(-1)), nan=0.0)
-    e = np.zeros(len(v), bool) if empty is None else np.asarray(empty, bool).reshape(-1)
-    best = best_index(v, maximise, e)
-    if e[best] or not np.isfinite(v[best]):
-        return best
-    with np.errstate(invalid="ignore"):
-        tied = ~e & np.isfinite(v) & (np.abs(v - v[best]) <= err + err[best])
-    idx = np.flatnonzero(tied)  # holds best
-    return int(idx[best_index(np.asarray(soft_values, np.float64)[idx], maximise)])
 
 
 def check_search(
@@ -638,8 +521,15 @@ def best_view(
     max_steps: int = 100,
     resolution: int | str = "auto",
     progress: bool | Callable | None = None,
+    region=None,
+    clearance: float | None = None,
+    fov: float | None = None,
 ) -> BestView:
     """Best viewpoint of ``mesh`` for ``measure`` by multi-start gradient search.
+
+    With ``region`` = (lo, hi), a box in mesh units, the camera is a `Pose` in it
+    (`_region.region_best_view`: ``model`` a `FreeModel`, ``clearance`` checked exactly,
+    ``fov`` default 60, the answer in ``.pose``).
 
     Args:
         mesh: a `Mesh` or anything `load_mesh` reads.
@@ -669,6 +559,22 @@ def best_view(
         EmptyViewError: no exactly re-scored candidate sees the mesh (a flat mesh whose
             coarse sweep lies in its plane).
     """
+    if region is None and clearance is None and fov is None:
+        return around_object(
+            mesh, measure, starts, solver, distance, model, coarse, separation, rescore,
+            max_steps, resolution, progress,
+        )  # fmt: skip
+    return _in_region(
+        mesh, measure, region, clearance, fov, model, starts, rescore, max_steps, resolution,
+        solver, progress, distance, coarse, separation,
+    )  # fmt: skip
+
+
+def around_object(
+    mesh, measure, starts, solver, distance, model, coarse, separation, rescore, max_steps,
+    resolution, progress,
+) -> BestView:  # fmt: skip
+    """`best_view` of object-centred views (the module docstring's stages)."""
     t_start = time.perf_counter()
     resolution, (lo, hi) = check_search(
         measure, starts, coarse, rescore, max_steps, resolution, distance
@@ -699,3 +605,25 @@ def best_view(
                 exact_ready if early else late,
             )  # fmt: skip
         return assemble(mesh, plan, begin, ends, cands, t_start, timings)
+
+
+def _in_region(
+    mesh, measure, region, clearance, fov, model, starts, rescore, max_steps, resolution,
+    solver, progress, distance, coarse, separation,
+) -> BestView:  # fmt: skip
+    """`best_view` with a region: the arguments of object-centred views refused, then
+    `_region.region_best_view`."""
+    if region is None:
+        raise VPQError("clearance and fov are for a search in a region: give region=(lo, hi)")
+    for name, v, default in (("distance", distance, None), ("coarse", coarse, 642),
+                             ("separation", separation, None)):  # fmt: skip
+        if v != default:
+            raise VPQError(f"{name} is for object-centred views, not a search in a region")
+    if model is not None and not isinstance(model, FreeModel):
+        raise VPQError("a search in a region takes a FreeModel (vq.FreeModel.build)")
+    return region_best_view(
+        load_mesh(mesh), measure, region, clearance=clearance,
+        fov=DEFAULT_FOV if fov is None else fov, model=model, starts=starts,
+        rescore=rescore, max_steps=max_steps, resolution=resolution, solver=solver,
+        progress=progress,
+    )  # fmt: skip

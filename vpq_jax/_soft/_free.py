@@ -19,7 +19,9 @@ within the frame, as a differentiable JAX function of the eye and the viewing di
   V_k(e) interpolates the `NEIGHBOURS` probes nearest to the eye with weights
   exp(-d_j^2 / s^2) - exp(-1) (s: the distance to the (k+1)-th), which fall to 0 as a
   probe leaves the neighbourhood: V is continuous in the eye's position and its gradient
-  exists everywhere in free space (with kinks where the neighbourhood changes).
+  exists everywhere in free space (with kinks where the neighbourhood changes). A piece
+  that no probe sees has V = 0 everywhere in the region, and is left out of the model
+  (two thirds of the town's pieces, for the streets' air).
 
 The background is the frame's solid angle 4 asin(sin^2(fov / 2)) less the faces', as in
 the exact pass (`vpq_jax._exact._view`), and the measures are the registry's formulas.
@@ -27,6 +29,8 @@ Everything is in the bounding-sphere frame, so results do not depend on scale or
 """
 
 from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
 
 import equinox as eqx
 import jax
@@ -36,6 +40,7 @@ from jaxtyping import Array, Float, Int, UInt8
 
 from .._errors import CameraError
 from .._exact._clearance import clearance_of
+from .._exact._raycast import default_threads
 from .._exact._view import free_space, renderer
 from .._geometry._camera import frustum_solid_angle
 from .._geometry._mesh import Mesh
@@ -46,7 +51,7 @@ from ._solid_angle import FaceTable, signed_solid_angles, smooth_abs
 from ._solid_angle_numba import ROWS, face_rows
 
 PIECE_EDGE = 1.0 / 24  # longest edge of a piece, bounding radii
-WINDOW = np.radians(2.0)  # width of the frustum window's steps
+WINDOW = float(np.radians(2.0))  # the frustum window's step width (float: weak type)
 NEIGHBOURS = 8  # probes interpolated at an eye
 EDGE_ON = 0.02  # |Omega| is smoothed within this of edge-on, in cos(theta) (`SoftModel`'s)
 DEFAULT_PROBES = 3072
@@ -91,6 +96,22 @@ def piece_table(mesh: Mesh, tri: Float[np.ndarray, "k 3 3"], dtype) -> FaceTable
     return FaceTable.of_rows(out, dtype)
 
 
+def check_region(region: object) -> tuple[Float[np.ndarray, "3"], Float[np.ndarray, "3"]]:
+    """``region`` = (lo, hi) as two float arrays (3,) with lo < hi on every axis;
+    `CameraError` naming the problem otherwise."""
+    try:
+        lo, hi = (np.asarray(v, dtype=np.float64) for v in region)  # type: ignore[union-attr]
+    except (TypeError, ValueError):
+        raise CameraError(f"a region is two points (lo, hi), got {region!r}") from None
+    if lo.shape != (3,) or hi.shape != (3,) or not np.all(np.isfinite(lo) & np.isfinite(hi)):
+        raise CameraError(f"a region is two finite points (lo, hi) of shape (3,), got {lo}, {hi}")
+    if not np.all(lo < hi):
+        raise CameraError(
+            f"a region needs lo < hi on every axis, got {lo.tolist()} and {hi.tolist()}"
+        )
+    return lo, hi
+
+
 def probe_points(
     mesh: Mesh, lo: np.ndarray, hi: np.ndarray, count: int, clearance: float, seed: int = 0
 ) -> Float[np.ndarray, "p 3"]:
@@ -99,13 +120,7 @@ def probe_points(
     seeded), kept where they are outside every solid and at least ``clearance`` from every
     surface. `CameraError` if the box holds no free space."""
     rng = np.random.default_rng(seed)
-    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    if lo.shape != (3,) or hi.shape != (3,) or not np.all(np.isfinite(lo) & np.isfinite(hi)):
-        raise CameraError(f"a region is two finite points (lo, hi) of shape (3,), got {lo}, {hi}")
-    if not np.all(lo < hi):
-        raise CameraError(
-            f"a region needs lo < hi on every axis, got {lo.tolist()} and {hi.tolist()}"
-        )
+    lo, hi = check_region((lo, hi))
     trial = rng.uniform(lo, hi, size=(max(4 * count, 256), 3))
     fs = free_space(mesh, trial)
     free = ~fs.inside & (fs.distance >= clearance)
@@ -128,19 +143,28 @@ def probe_visibility(
 ) -> UInt8[np.ndarray, "p k"]:
     """Whether each piece's centroid sees each probe: an Embree occlusion ray from the
     centroid (moved `_occlusion.OFFSET` towards the probe) to the probe, in the
-    bounding-sphere frame; `_occlusion.LEVELS` where it does, else 0."""
+    bounding-sphere frame; `_occlusion.LEVELS` where it does, else 0. The probes are cast
+    in `_raycast.default_threads` threads (Embree releases the GIL: 1.9x on 2 cores)."""
     scene = renderer(mesh).scene
     c = mesh.local(centroids)
+    local = mesh.local(probes)
     out = np.empty((len(probes), len(c)), np.uint8)
-    for j, p in enumerate(mesh.local(probes)):
-        d = p - c
-        dist = np.linalg.norm(d, axis=1)
-        d /= dist[:, None]
-        hit = scene.run(
-            (c + OFFSET * d).astype(np.float32), d.astype(np.float32),
-            dists=(dist - OFFSET).astype(np.float32), query="OCCLUDED",
-        )  # fmt: skip
-        out[j] = np.where(np.asarray(hit) < 0, LEVELS, 0)
+
+    def cast(rows: np.ndarray) -> None:
+        for j in rows:
+            d = local[j] - c
+            dist = np.linalg.norm(d, axis=1)
+            d /= dist[:, None]
+            hit = scene.run(
+                (c + OFFSET * d).astype(np.float32), d.astype(np.float32),
+                dists=(dist - OFFSET).astype(np.float32), query="OCCLUDED",
+            )  # fmt: skip
+            out[j] = np.where(np.asarray(hit) < 0, LEVELS, 0)
+
+    threads = default_threads()
+    parts = np.array_split(np.arange(len(probes)), max(1, 4 * threads))
+    with ThreadPoolExecutor(threads) as pool:
+        list(pool.map(cast, parts))
     return out
 
 
@@ -185,6 +209,8 @@ class FreeModel(eqx.Module):
         pts = probe_points(mesh, lo, hi, probes, clearance_of(mesh, clearance))
         tri, owner = pieces(mesh, piece)
         vis = probe_visibility(mesh, pts, tri.mean(axis=1))
+        seen = vis.max(axis=0) > 0  # a piece no probe sees has V = 0 all over the region
+        tri, owner, vis = tri[seen], owner[seen], vis[:, seen]
         return FreeModel(
             piece_table(mesh, tri, dtype), jnp.asarray(owner), jnp.asarray(mesh.local(pts), dtype),
             jnp.asarray(vis), jnp.asarray(mesh.area_fractions, dtype),
@@ -200,7 +226,7 @@ class FreeModel(eqx.Module):
         neg, idx = jax.lax.top_k(-d2, NEIGHBOURS + 1)
         d2k = -neg
         s2 = jnp.maximum(d2k[-1], 1e-12)
-        w = jnp.exp(-d2k[:-1] / s2) - np.exp(-1.0)
+        w = jnp.exp(-d2k[:-1] / s2) - float(np.exp(-1.0))
         m = self.vis[idx[:-1]].astype(w.dtype) / LEVELS
         return (w @ m) / jnp.maximum(w.sum(), 1e-30)
 
@@ -225,21 +251,47 @@ class FreeModel(eqx.Module):
             out = out * _smoothstep(0.5 + 0.5 * margin * scale)
         return out
 
+    def seen(self, e: Float[Array, "3"]) -> Float[Array, " k"]:
+        """|Omega_k| V_k at the eye ``e`` (bounding-sphere frame): what does not depend on
+        the direction."""
+        omega, inv = signed_solid_angles(self.table, e, "exact")
+        return smooth_abs(omega, inv * (1.0 / EDGE_ON)) * self.visibility(e)
+
     def solid_angles(
         self, eye: Float[Array, "3"], direction: Float[Array, "3"], fov: float = 60.0
     ) -> Float[Array, " faces"]:
         """a_i: the faces' soft visible solid angles within the frame."""
         e = self.local(eye)
-        omega, inv = signed_solid_angles(self.table, e, "exact")
-        om = smooth_abs(omega, inv * (1.0 / EDGE_ON))
-        a = om * self.window(e, direction, fov) * self.visibility(e)
+        a = self.seen(e) * self.window(e, direction, fov)
         return jax.ops.segment_sum(a, self.owner, self.num_faces)
+
+    def of_solid_angles(self, a: Float[Array, " faces"], fov: float) -> dict[str, Array]:
+        """The measures of the faces' solid angles ``a`` in a frame of ``fov`` degrees."""
+        bg = jnp.maximum(frustum_solid_angle(fov, jnp) - a.sum(), 0.0)
+        values = (entropy(a), entropy(a, bg), kl(a, self.q))
+        return dict(zip(SOLID_ANGLE_MEASURES, values, strict=True))
 
     def measures(
         self, eye: Float[Array, "3"], direction: Float[Array, "3"], fov: float = 60.0
     ) -> dict[str, Array]:
         """Soft entropy, entropy with background (the frame's sky) and KL of a pose."""
-        a = self.solid_angles(eye, direction, fov)
-        bg = jnp.maximum(frustum_solid_angle(fov, jnp) - a.sum(), 0.0)
-        values = (entropy(a), entropy(a, bg), kl(a, self.q))
-        return dict(zip(SOLID_ANGLE_MEASURES, values, strict=True))
+        return self.of_solid_angles(self.solid_angles(eye, direction, fov), fov)
+
+    def grid(
+        self, eyes: Float[Array, "e 3"], directions: Float[Array, "d 3"], fov: float = 60.0
+    ) -> dict[str, Float[Array, "e d"]]:
+        """The measures of every eye with every direction: `seen` once per eye (the
+        solid angles and visibility, most of a pose's cost), then a window per
+        direction."""
+
+        def per_eye(eye):
+            e = self.local(eye)
+            base = self.seen(e)
+
+            def per_direction(d):
+                a = jax.ops.segment_sum(base * self.window(e, d, fov), self.owner, self.num_faces)
+                return self.of_solid_angles(a, fov)
+
+            return jax.vmap(per_direction)(directions)
+
+        return jax.lax.map(per_eye, eyes)

@@ -1,0 +1,174 @@
+"""Searches and paths of free-space cameras (issue 18): `best_view` in a region,
+`smooth_path` of poses, `camera_path` between keyframes, and what they rest on (the
+distance field, segment checks, repairs) and the errors that name each broken rule."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import trimesh
+
+import vpq_jax as vq
+from vpq_jax._exact._view import segments_blocked
+from vpq_jax._geometry._town import town, walkthrough
+from vpq_jax._path._free_path import bending, repair
+from vpq_jax._soft._distance_field import DistanceField
+from vpq_jax._soft._free import FreeModel
+
+REGION = (np.array([-20.0, 0.3, -20.0]), np.array([20.0, 10.0, 20.0]))  # the small town's
+
+
+@pytest.fixture(scope="module")
+def small_town() -> vq.Mesh:
+    return vq.load_mesh(town(blocks=1))
+
+
+@pytest.fixture(scope="module")
+def region_model(small_town) -> FreeModel:
+    return FreeModel.build(small_town, region=REGION, probes=1024)
+
+
+def _cube(centre=(0.0, 0.0, 0.0), side=2.0) -> trimesh.Trimesh:
+    return trimesh.creation.box(extents=(side,) * 3, transform=trimesh.transformations.
+                                translation_matrix(centre))  # fmt: skip
+
+
+def _wall_scene() -> vq.Mesh:
+    # a floor and a wall across the whole of it: free space left and right of the wall
+    floor = trimesh.creation.box(extents=(20, 1, 10), transform=trimesh.transformations.
+                                 translation_matrix((0, -0.5, 0)))  # fmt: skip
+    wall = trimesh.creation.box(extents=(1, 30, 30))
+    return vq.load_mesh(trimesh.util.concatenate([floor, wall]), name="wall")
+
+
+def test_distance_field_of_a_cube_matches_the_closed_form():
+    # the exact signed distance of an axis-aligned cube of half side 1: outside, the norm
+    # of the excess over the box; inside, minus the distance to the nearest face. The
+    # trilinear field is within its stated margin of it (the distance is 1-Lipschitz)
+    mesh = vq.load_mesh(_cube())
+    field = DistanceField.build(mesh, (-3, -3, -3), (3, 3, 3), cells=20_000, dtype=jnp.float64)
+    pts = np.random.default_rng(0).uniform(-2.9, 2.9, (300, 3))
+    excess = np.maximum(np.abs(pts) - 1.0, 0.0)
+    inside = np.all(np.abs(pts) < 1.0, axis=1)
+    exact = np.where(inside, -(1.0 - np.abs(pts).max(axis=1)), np.linalg.norm(excess, axis=1))
+    got = np.array([float(field(jnp.asarray(mesh.local(p)))) for p in pts]) * mesh.radius
+    assert np.abs(got - exact).max() <= field.margin * mesh.radius
+    assert np.abs(got - exact).max() < 0.2  # and the margin itself is small
+
+
+def test_segments_through_a_cube_are_blocked():
+    # closed form: a segment crosses the cube [-1, 1]^3 iff it passes through it
+    mesh = vq.load_mesh(_cube())
+    a = np.array([[-3, 0, 0], [-3, 1.5, 0], [-3, 0.9, 0.9], [2, 2, 2], [-3, 0, 0]], float)
+    b = np.array([[3, 0, 0], [3, 1.5, 0], [3, 0.9, 0.9], [3, 3, 3], [-1.5, 0, 0]], float)
+    assert segments_blocked(mesh, a, b).tolist() == [True, False, True, False, False]
+
+
+def test_free_space_splits_at_a_wall_and_routes_around_an_obstacle():
+    mesh = _wall_scene()
+    field = DistanceField.build(mesh, (-9, 0.3, -4.5), (9, 5, 4.5))
+    labels = field.components(0.02)
+    assert len(np.unique(labels[labels > 0])) == 2  # left and right of the wall
+    with pytest.raises(vq.CameraError, match="does not connect"):
+        field.route(mesh.local(np.array([-5.0, 2, 0])), mesh.local(np.array([5.0, 2, 0])), 0.02)
+    # without the top of the region cut by the wall's height, the route goes over it
+    over = DistanceField.build(mesh, (-9, 0.3, -4.5), (9, 40, 4.5))
+    path = over.route(mesh.local(np.array([-5.0, 2, 0])), mesh.local(np.array([5.0, 2, 0])), 0.02)
+    world = path * mesh.radius + mesh.center
+    assert world[:, 1].max() > 15.0  # the wall is 15 m high: the route climbs over it
+
+
+def test_errors_name_the_broken_rule(small_town):
+    # (1) a pose inside geometry, (2) a direction of zero length, (3) a region with no free
+    # space, (4) two keyframes that free space does not connect; and a measure that is not
+    # defined for poses
+    with pytest.raises(vq.CameraError, match="inside"):
+        vq.exact_view(small_town, vq.Pose([-10.0, 3.0, -10.0], [1, 0, 0]))  # in a building
+    with pytest.raises(vq.CameraError, match="zero length"):
+        vq.Pose([16.0, 1.7, 0.0], [0, 0, 0])
+    with pytest.raises(vq.CameraError, match="no free space"):
+        vq.best_view(small_town, "kl", region=([-11.5, 1, -11.5], [-8.5, 3.5, -8.5]))
+    with pytest.raises(vq.VPQError, match="not defined for cameras in a region"):
+        vq.best_view(small_town, "heuristic", region=REGION)
+    wall = _wall_scene()
+    keys = [vq.Pose([-5.0, 2.0, 0.0], [1, 0, 0]), vq.Pose([5.0, 2.0, 0.0], [1, 0, 0])]
+    with pytest.raises(vq.CameraError, match="does not connect the keyframes"):
+        vq.camera_path(wall, region=([-9, 0.3, -4.5], [9, 5, 4.5]), keyframes=keys, frames=10)
+
+
+def test_repair_moves_only_the_frames_that_break_a_rule(small_town):
+    # the moved frames are exactly those that free_space finds inside a solid or too
+    # close, and every moved frame is then valid, within a few clearances of where it was
+    # unless it was deep inside
+    c = 0.005 * small_town.radius
+    eyes = walkthrough(40, seed=3, blocks=1)[:, :3]
+    eyes[5] = [-10.0, 1.7, -10.0]  # inside a building of the block
+    fs = vq.free_space(small_town, eyes)
+    bad = fs.inside | (fs.distance < c)
+    fixed, moved = repair(small_town, eyes, c)
+    assert moved.tolist() == bad.tolist() and bad.sum() >= 1
+    after = vq.free_space(small_town, fixed)
+    assert not after.inside.any() and after.distance.min() >= c
+    assert np.array_equal(fixed[~moved], eyes[~moved])
+
+
+def test_best_view_in_a_region_beats_random_valid_poses(small_town, region_model):
+    # the issue's check at test size: the search's exact KL is at least as good as the
+    # best of 150 random valid exact poses in the region (fov 60, directions uniform), and
+    # its eye keeps the clearance (checked here independently with free_space)
+    c = 0.005 * small_town.radius
+    r = vq.best_view(small_town, "kl", region=REGION, clearance=c, model=region_model, starts=4)
+    rng = np.random.default_rng(2)
+    eyes = rng.uniform(REGION[0], REGION[1], size=(600, 3))
+    fs = vq.free_space(small_town, eyes)
+    eyes = eyes[~fs.inside & (fs.distance >= c)][:150]
+    vals = [vq.view_measures(small_town, vq.exact_view(small_town, vq.Pose(e, d)))
+            for e, d in zip(eyes, rng.standard_normal((len(eyes), 3)), strict=True)]  # fmt: skip
+    best = min(v["kl"] for v in vals if v["visible_faces"] > 0)
+    assert r.exact_value <= best + r.exact_error
+    gap = vq.free_space(small_town, r.pose.eye[None])
+    assert not gap.inside[0] and gap.distance[0] >= c
+    assert np.all((r.pose.eye >= REGION[0]) & (r.pose.eye <= REGION[1]))
+    assert r.to_dict()["pose"]["fov"] == 60.0
+
+
+def test_smooth_path_of_a_noisy_walkthrough(small_town, region_model):
+    # jitter of 0.3 street widths and 20 degrees: the smoothed path's bending energy of eyes
+    # and of directions is at least 10x lower, every frame keeps the clearance and no
+    # segment passes through geometry (checked here independently), the repaired frames
+    # are counted, and the mean exact entropy does not fall by more than 2 % (60 steps with
+    # every term, after the shape's: the suite's time)
+    c = 0.005 * small_town.radius
+    noisy = walkthrough(40, seed=1, blocks=1)
+    r = vq.smooth_path(small_town, noisy, closed=True, clearance=c, model=region_model,
+                       max_steps=60)  # fmt: skip
+    assert isinstance(r, vq.FreePath) and r.eyes.shape == (40, 3)
+    assert bending(r.eyes, True) * 10 <= bending(noisy[:, :3], True)
+    assert bending(r.directions, True) * 10 <= bending(noisy[:, 3:], True)
+    fs = vq.free_space(small_town, r.eyes)
+    assert not fs.inside.any() and fs.distance.min() >= c
+    assert not segments_blocked(small_town, r.eyes, np.roll(r.eyes, -1, axis=0)).any()
+    bad = vq.free_space(small_town, noisy[:, :3])
+    assert r.repaired.sum() == np.count_nonzero(bad.inside | (bad.distance < c))
+    valid = ~(bad.inside | (bad.distance < c))
+    noisy_entropy = np.mean([
+        vq.view_measures(small_town, vq.exact_view(small_town, vq.Pose(row[:3], row[3:])))[
+            "entropy"]
+        for row in noisy[valid]
+    ])  # fmt: skip
+    assert r.exact["entropy"].mean() >= 0.98 * noisy_entropy
+    assert r.to_dict()["repaired"] == int(r.repaired.sum())
+
+
+def test_camera_path_between_keyframes_in_a_region(small_town, region_model):
+    # two keyframes on opposite streets of the block: the path holds them exactly, keeps
+    # the clearance at every frame and passes through no geometry
+    c = 0.005 * small_town.radius
+    keys = [vq.Pose([-16.0, 1.7, -16.0], [1, 0, 0]), vq.Pose([16.0, 1.7, 16.0], [-1, 0, 0])]
+    r = vq.camera_path(small_town, region=REGION, keyframes=keys, frames=24, clearance=c,
+                       exact=False, model=region_model, max_steps=40)  # fmt: skip
+    hit = [int(np.flatnonzero(np.all(np.isclose(r.eyes, k.eye), axis=1))[0]) for k in keys]
+    assert hit[0] == 0 and hit[1] == 23 and r.fixed[[0, 23]].all()
+    assert np.allclose(r.directions[0], keys[0].direction)
+    fs = vq.free_space(small_town, r.eyes)
+    assert not fs.inside.any() and fs.distance.min() >= c
+    assert not segments_blocked(small_town, r.eyes[:-1], r.eyes[1:]).any()

@@ -58,6 +58,7 @@ from . import _objective as po, _terms as pt
 
 PAD_STEPS = 4.0  # the path's box: its eyes' box padded by this many median steps ...
 PAD_RADII = 0.02  # ... and at least this many bounding radii
+PATH_PROBES = 1536  # of a path's own model (its box is smaller than a region's)
 BISECTIONS = 12  # of `pull_back`
 SHAPE_STEPS = 3000  # of the first stage, on the terms without the model
 SHAPE_MASK = (1.0, 0.0, 1.0, 1.0, 1.0, 1.0)  # the first stage's terms (`shape_terms`)
@@ -278,9 +279,15 @@ def frame_params(z: Array, prob: FreePathProblem) -> Float[Array, "T 6"]:
 
 
 def quality(model: FreeModel, y: Float[Array, "T 6"], prob: FreePathProblem) -> Array:
-    """(T,) soft measure per frame."""
-    eyes = model.center + model.radius * y[:, :3]
-    return jax.vmap(lambda e, d: model.measures(e, d, prob.fov)[prob.measure])(eyes, y[:, 3:])
+    """(T,) soft measure per frame. Each frame's value is rematerialised in the gradient
+    (`jax.checkpoint`): its intermediates are per piece, and keeping them for every frame
+    held 2.6 GB on the town's 80-frame walkthrough."""
+
+    @jax.checkpoint
+    def one(e, d):
+        return model.measures(e, d, prob.fov)[prob.measure]
+
+    return jax.vmap(one)(model.center + model.radius * y[:, :3], y[:, 3:])
 
 
 def shape_terms(field: DistanceField, y: Float[Array, "T 6"], prob: FreePathProblem) -> Array:
@@ -511,7 +518,8 @@ def optimise_free(
     lo, hi = path_box(mesh, start.eyes, step) if region is None else region
     if model is None:
         report("build", 0, 0)
-        model = _timed(timings, "build", FreeModel.build, mesh, (lo, hi), clearance=s.clearance)
+        model = _timed(timings, "build", FreeModel.build, mesh, (lo, hi), PATH_PROBES,
+                       clearance=s.clearance)  # fmt: skip
     field = _timed(timings, "field", DistanceField.build, mesh, lo, hi)
     dt = model.probes.dtype
     prob, z0 = free_problem(mesh, model, field, start, s.measure, s.weights, s.clearance, dt)

@@ -172,3 +172,72 @@ def test_camera_path_between_keyframes_in_a_region(small_town, region_model):
     fs = vq.free_space(small_town, r.eyes)
     assert not fs.inside.any() and fs.distance.min() >= c
     assert not segments_blocked(small_town, r.eyes[:-1], r.eyes[1:]).any()
+
+
+def test_select_views_in_a_region(small_town, region_model):
+    # three interior poses by the mixture KL: each is valid, the exact mixture curve is the
+    # mixture KL of their exact views (recomputed here), and three frames together are
+    # closer to the area distribution than the first alone
+    c = 0.005 * small_town.radius
+    sel = vq.select_views(small_town, 3, region=REGION, clearance=c, model=region_model)
+    assert len(sel.poses) == 3 and sel.to_dict()["poses"][0]["fov"] == 60.0
+    eyes = np.stack([p.eye for p in sel.poses])
+    fs = vq.free_space(small_town, eyes)
+    assert not fs.inside.any() and fs.distance.min() >= c
+    sa = np.stack([vq.exact_view(small_town, p).solid_angles for p in sel.poses])
+    again = [float(vq.mixture_kl(sa[: k + 1], small_town.area_fractions)) for k in range(3)]
+    np.testing.assert_allclose(sel.exact_kl_curve, again, rtol=1e-9)
+    assert sel.exact_kl_curve[-1] < sel.exact_kl_curve[0]
+
+
+def test_verify_reports_poses(small_town, region_model):
+    # verify over 40 random valid poses of the region: the free-space model ranks them as
+    # the exact pass does (rho well above chance for KL and the entropy with background),
+    # and the report keeps the poses and reads back from its JSON
+    rep = vq.verify(small_town, region=REGION, views=40, model=region_model)
+    assert rep.kind == "poses" and rep.eyes.shape == (40, 3) and rep.views == 40
+    assert set(rep.stats) == {"entropy", "entropy_background", "kl"}
+    assert rep.stats["kl"]["rho"] > 0.8 and rep.stats["entropy_background"]["rho"] > 0.8
+    back = vq.VerifyReport.from_dict(rep.to_dict())
+    np.testing.assert_allclose(back.eyes, rep.eyes)
+    with pytest.raises(ValueError, match="object-centred"):
+        rep.plot("never.png")
+
+
+def test_cli_region_errors_are_one_line(capsys):
+    from vpq_jax._cli._main import main
+
+    assert main(["best-view", "demo:mug", "--region", "1,2,3", "--quiet"]) != 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--region must be six finite numbers" in err[0]
+    assert main(["best-view", "demo:mug", "--clearance", "0.1", "--quiet"]) != 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "give --region" in err[0]
+
+
+def test_cli_smooths_rows_of_poses(small_town, tmp_path, capsys):
+    # `vpq smooth SCENE PATH` with rows of x y z dx dy dz: the files, and a record whose
+    # repaired count is the input's rule-breaking frames (free_space, independently)
+    import json
+
+    from vpq_jax._cli._main import main
+
+    scene = tmp_path / "town.obj"
+    town(blocks=1).export(scene)
+    rows = walkthrough(16, seed=2, blocks=1)
+    rows[3, :3] = [-10.0, 1.7, -10.0]  # inside a building
+    src = tmp_path / "walk.txt"
+    np.savetxt(src, rows)
+    out = tmp_path / "out"
+    argv = ["smooth", str(scene), str(src), "--closed", "--max-steps", "10", "--resolution",
+            "64", "--video", "gif", "--video-size", "32", "--quiet", "--out", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["path.gif", "path.json", "path.png", "quality.png"]
+    rec = json.loads((out / "path.json").read_text())
+    mesh = vq.load_mesh(scene)
+    c = 0.005 * mesh.radius
+    fs = vq.free_space(mesh, rows[:, :3])
+    assert rec["repaired"] == int(np.count_nonzero(fs.inside | (fs.distance < c))) >= 1
+    assert np.min(rec["gaps"]) >= c and rec["blocked_segments"] == 0
+    assert len(rec["directions"]) == 16

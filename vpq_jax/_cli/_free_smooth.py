@@ -18,11 +18,11 @@ from ._common import Stages, finish, staged, with_error, write_json
 def free_path_job(args: argparse.Namespace, rows: np.ndarray) -> int:
     import vpq_jax
 
-    from ._path import _video, change
+    from ._path import change, video_kind
 
     if args.distance is not None:
         raise ValueError("--distance is for paths around an object, not poses in a scene")
-    video = _video(args.video)
+    video = video_kind(args.video)
     mesh = _common.load(args.mesh)
     t0 = time.perf_counter()
     bar = Stages(f"{mesh.name}: smooth", ["build", "optimise", "check", "exact"], not args.quiet)

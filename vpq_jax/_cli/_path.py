@@ -147,7 +147,7 @@ def _rows(path: str, text: str) -> np.ndarray:
             raise ValueError(f"{path} is neither JSON nor rows of x y z numbers") from exc
 
 
-def _video(choice: str) -> str | None:
+def video_kind(choice: str) -> str | None:
     if choice == "none":
         return None
     if choice == "mp4" and shutil.which("ffmpeg") is None:
@@ -186,7 +186,7 @@ def check(args: argparse.Namespace) -> None:
 def path_job(args: argparse.Namespace, *, keyframes, eyes) -> int:
     """A camera path (``eyes`` None: through ``keyframes``, or the views selected) or the
     smoothing of ``eyes``; its pictures, record and report."""
-    video = _video(args.video)
+    video = video_kind(args.video)
     mesh = _common.load(args.mesh)
     t0 = time.perf_counter()
     smooth = eyes is not None

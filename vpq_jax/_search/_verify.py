@@ -29,6 +29,7 @@ from .._geometry._mesh import Mesh, load_mesh
 from .._json import finite_or_none
 from .._measures._registry import MAXIMISE, VERIFY_MEASURES  # the measures compared, in order
 from .._progress import reporter
+from ._verify_poses import pose_sweeps
 
 
 def _exact_resolution(resolution: int | str | None) -> tuple[int | str, int]:
@@ -133,6 +134,9 @@ class VerifyReport:
             compilation), "soft_sweep_s" (compiled sweep), "exact_sweep_s"; per view in
             milliseconds: "soft_ms_per_view", "exact_ms_per_view"; and "speedup_per_view"
             (exact / compiled soft time per view).
+        eyes: (views, 3) the eyes of free-space poses (``kind`` "poses": `_verify_poses`,
+            ``directions`` then their viewing directions, ``samples`` the model's probes);
+            None for a viewpoint sphere.
     """
 
     mesh: str
@@ -148,6 +152,7 @@ class VerifyReport:
     exact: dict[str, np.ndarray]
     stats: dict[str, dict[str, float]]
     timings: dict[str, float]
+    eyes: Float[np.ndarray, "views 3"] | None = None
 
     @property
     def exact_label(self) -> str:
@@ -189,6 +194,7 @@ class VerifyReport:
             "directions": finite_or_none(self.directions.tolist()),
             "soft": {k: finite_or_none(v.tolist()) for k, v in self.soft.items()},
             "exact": {k: finite_or_none(v.tolist()) for k, v in self.exact.items()},
+            **({} if self.eyes is None else {"eyes": self.eyes.tolist()}),
         }
 
     def to_json(self) -> dict[str, Any]:
@@ -221,6 +227,7 @@ class VerifyReport:
             exact={k: arr(v) for k, v in record["exact"].items()},
             stats={k: {s: num(x) for s, x in st.items()} for k, st in record["stats"].items()},
             timings={k: num(v) for k, v in record["timings"].items()},
+            eyes=None if record.get("eyes") is None else arr(record["eyes"]),
         )
 
     @classmethod
@@ -232,6 +239,8 @@ class VerifyReport:
         """Save the exact, soft and error spheres of ``measure`` (`plot_verify`)."""
         from .._plot._sphere import plot_verify
 
+        if self.eyes is not None:
+            raise ValueError("the verify spheres are of object-centred views, not poses")
         plot_verify(self, path, measure=measure)
 
 
@@ -305,9 +314,12 @@ def verify(
     distance: float = 3.0,
     errors: bool = True,
     progress: bool | Callable | None = None,
+    poses=None,
+    region=None,
     **model_options: Any,
 ) -> VerifyReport:
-    """Compare the soft model with the exact pass over ``views`` viewpoints.
+    """Compare the soft model with the exact pass over ``views`` viewpoints; or, with
+    ``poses`` or ``region``, the free-space model over poses (`_verify_poses`).
 
     Args:
         mesh: a `Mesh` (or anything `load_mesh` takes).
@@ -333,6 +345,8 @@ def verify(
 
     if not isinstance(mesh, Mesh):
         mesh = load_mesh(mesh)
+    if poses is not None or region is not None:
+        return pose_report(mesh, poses, region, views, model, resolution, errors, model_options)
     check_model(mesh, model, model_options)
     resolution, side = _exact_resolution(resolution)
     report = reporter(progress)
@@ -367,3 +381,29 @@ def verify(
         stats=compare(soft, exact),
         timings=per_view(seconds, n),
     )
+
+
+def pose_report(
+    mesh: Mesh, poses, region, views: int, model, resolution, errors: bool, options: dict
+) -> VerifyReport:
+    """`verify` of free-space poses (`_verify_poses.pose_sweeps`), compared as the object
+    model's views are, over the measures a pose has; ``options``: ``clearance`` and
+    ``seed``."""
+    unknown = set(options) - {"clearance", "seed"}
+    if unknown:
+        raise TypeError(f"verify of poses takes clearance and seed, not {sorted(unknown)}")
+    ps, model, soft, exact, seconds = pose_sweeps(
+        mesh, poses, region=region, views=views, model=model,
+        resolution=AUTO if resolution is None else resolution, errors=errors, **options,
+    )  # fmt: skip
+    stats = {
+        k: agreement(soft[k], exact[k], maximise=MAXIMISE[k], exact_error=exact.get(f"{k}_error"))
+        for k in soft
+    }
+    return VerifyReport(
+        mesh=mesh.name, faces=mesh.num_faces, views=len(ps), kind="poses",
+        distance_factor=float("nan"), resolution=AUTO if resolution is None else resolution,
+        image_resolution=512, samples=int(model.probes.shape[0]),
+        directions=np.stack([p.direction for p in ps]), soft=soft, exact=exact, stats=stats,
+        timings=per_view(seconds, len(ps)), eyes=np.stack([p.eye for p in ps]),
+    )  # fmt: skip

@@ -284,14 +284,22 @@ class FreeModel(eqx.Module):
         solid angles and visibility, most of a pose's cost), then a window per
         direction."""
 
-        def per_eye(eye):
-            e = self.local(eye)
-            base = self.seen(e)
+        return jax.lax.map(
+            lambda eye: jax.vmap(lambda a: self.of_solid_angles(a, fov))(
+                self._grid_row(eye, directions, fov)
+            ),
+            eyes,
+        )
 
-            def per_direction(d):
-                a = jax.ops.segment_sum(base * self.window(e, d, fov), self.owner, self.num_faces)
-                return self.of_solid_angles(a, fov)
+    def _grid_row(self, eye, directions, fov) -> Float[Array, "d faces"]:
+        e = self.local(eye)
+        base = self.seen(e)
+        return jax.vmap(
+            lambda d: jax.ops.segment_sum(base * self.window(e, d, fov), self.owner, self.num_faces)
+        )(directions)
 
-            return jax.vmap(per_direction)(directions)
-
-        return jax.lax.map(per_eye, eyes)
+    def grid_solid_angles(
+        self, eyes: Float[Array, "e 3"], directions: Float[Array, "d 3"], fov: float = 60.0
+    ) -> Float[Array, "e d faces"]:
+        """`solid_angles` of every eye with every direction (as `grid`)."""
+        return jax.lax.map(lambda eye: self._grid_row(eye, directions, fov), eyes)

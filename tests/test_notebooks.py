@@ -49,13 +49,14 @@ def _run(nb) -> None:
     client.execute(env=_env())
 
 
-def test_the_five_notebooks_are_there() -> None:
+def test_the_six_notebooks_are_there() -> None:
     assert [p.name for p in PATHS] == [
         "01_measures.ipynb",
         "02_best_view.ipynb",
         "03_view_selection.ipynb",
         "04_camera_paths.ipynb",
         "05_verification.ipynb",
+        "06_walkthrough.ipynb",
     ]
 
 

@@ -41,6 +41,8 @@ _EXPORTS = {
     "VerifyReport": "_search._verify",
     "verify": "_search._verify",
     "demo_mesh": "_geometry._demo",
+    "town": "_geometry._town",
+    "walkthrough": "_geometry._town",
     "enable_compilation_cache": "_cache",
     "BestView": "_search._best_view",
     "best_view": "_search._best_view",
@@ -104,6 +106,7 @@ if TYPE_CHECKING:  # explicit re-exports for type checkers and IDEs
     from ._geometry._demo import demo_mesh as demo_mesh
     from ._geometry._mesh import Mesh as Mesh, load_mesh as load_mesh
     from ._geometry._pose import Pose as Pose
+    from ._geometry._town import town as town, walkthrough as walkthrough
     from ._geometry._viewpoints import (
         DEFAULT_DISTANCE_FACTOR as DEFAULT_DISTANCE_FACTOR,
         sphere_points as sphere_points,

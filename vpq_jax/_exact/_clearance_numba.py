@@ -89,3 +89,27 @@ def winding(tri, sign, points, out):
                 omega = signed_solid_angle(tri, k, points[j, 0], points[j, 1], points[j, 2])
                 total += sign[k] * omega
         out[j] = total / (4.0 * np.pi)
+
+
+@nb.njit(cache=True, nogil=True, parallel=True)
+def winding_parts(tri, sign, faces, start, lo, hi, pad, points, out):
+    """`winding` over closed surfaces only where it can be nonzero: surface j (the faces
+    ``faces[start[j]:start[j + 1]]``) counts for a point inside its bounding box
+    [lo[j], hi[j]] padded by ``pad``; outside it its winding number is 0."""
+    for j in nb.prange(points.shape[0]):
+        px, py, pz = points[j, 0], points[j, 1], points[j, 2]
+        total = 0.0
+        for c in range(start.shape[0] - 1):
+            if (
+                px < lo[c, 0] - pad
+                or px > hi[c, 0] + pad
+                or py < lo[c, 1] - pad
+                or py > hi[c, 1] + pad
+                or pz < lo[c, 2] - pad
+                or pz > hi[c, 2] + pad
+            ):
+                continue
+            for i in range(start[c], start[c + 1]):
+                k = faces[i]
+                total += sign[k] * signed_solid_angle(tri, k, px, py, pz)
+        out[j] = total / (4.0 * np.pi)

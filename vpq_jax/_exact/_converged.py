@@ -151,7 +151,28 @@ class Geometry:
         v0, v1, v2 = self.tri[:, 0], self.tri[:, 1], self.tri[:, 2]
         volume = np.bincount(comp, weights=np.einsum("ij,ij->i", v0, np.cross(v1, v2)), minlength=k)
         sign = np.where(closed, np.sign(volume), 0.0)
+        self.component = comp
         return sign[comp].astype(np.int8)
+
+    def sealed_parts(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The closed surfaces, for winding numbers: (faces, start, lo, hi), the sealed
+        faces ordered by surface (``faces[start[j]:start[j + 1]]`` is surface j) and each
+        surface's bounding box (bounding-sphere frame). Outside its box a closed surface's
+        winding number is 0, so a point needs only the surfaces whose boxes hold it.
+        Computed once."""
+        if getattr(self, "parts", None) is None:
+            faces = np.flatnonzero(self.sealed != 0)
+            order = faces[np.argsort(self.component[faces], kind="stable")]
+            comp = self.component[order]
+            cut = np.flatnonzero(np.r_[True, comp[1:] != comp[:-1]]) if len(order) else order
+            start = np.r_[cut, len(order)].astype(np.int64)
+            pts = self.tri[order]
+            lo, hi = np.zeros((len(cut), 3)), np.zeros((len(cut), 3))
+            if len(cut):  # no closed surface: no part
+                lo = np.minimum.reduceat(pts.min(axis=1), cut, axis=0)
+                hi = np.maximum.reduceat(pts.max(axis=1), cut, axis=0)
+            self.parts = (order.astype(np.int64), start, lo, hi)
+        return self.parts
 
 
 def build_geometry(

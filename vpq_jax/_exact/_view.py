@@ -441,7 +441,8 @@ def free_space(mesh: Mesh, points: Float[np.ndarray, "n 3"]) -> FreeSpace:
     winding number of the mesh's closed surfaces about it (`_clearance`: a point is in
     free space when it is outside every solid and at least the clearance from surfaces)."""
     rend = renderer(mesh)
-    return free_space_of(mesh, rend.triangles(), rend.geometry().sealed, points)
+    geo = rend.geometry()
+    return free_space_of(mesh, rend.triangles(), geo.sealed, points, geo.sealed_parts())
 
 
 def segments_blocked(

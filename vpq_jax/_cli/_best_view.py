@@ -36,7 +36,8 @@ def add(sub) -> None:
     add_distance(p)
     p.add_argument(
         "--region", default=None, metavar="XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX",
-        help="a camera inside the scene: eye and direction searched in this box (mesh units)",
+        help="a camera inside the scene: eye and direction searched in this box (mesh units; "
+        "--region=-5,0,-5,5,3,5 when it starts with a minus)",
     )  # fmt: skip
     add_clearance(p, "with --region")
     p.add_argument("--fov", type=float, default=None, help="with --region: fov in degrees (60)")
@@ -93,7 +94,7 @@ def best_view(mesh, args: argparse.Namespace, model, tmp: str, shared: dict) -> 
             mesh,
             args.measure,
             starts=args.starts,
-            distance=args.distance,
+            distance=args.distance if region is None else None,
             model=model,
             resolution=args.resolution,
             progress=progress,

@@ -241,3 +241,25 @@ def test_cli_smooths_rows_of_poses(small_town, tmp_path, capsys):
     assert rec["repaired"] == int(np.count_nonzero(fs.inside | (fs.distance < c))) >= 1
     assert np.min(rec["gaps"]) >= c and rec["blocked_segments"] == 0
     assert len(rec["directions"]) == 16
+
+
+def test_cli_best_view_passes_the_region(monkeypatch, capsys):
+    # what `vpq best-view --region` asks of best_view (the search itself is tested above):
+    # the region, clearance and fov, and no object-centred distance (the CLI's default 3
+    # was once passed and refused)
+    from vpq_jax._cli._main import main
+
+    seen = {}
+
+    def fake(mesh, measure, **kwargs):
+        seen.update(kwargs, measure=measure)
+        raise vq.VPQError("stop here")
+
+    monkeypatch.setattr(vq, "best_view", fake)
+    argv = ["best-view", "demo:mug", "--measure", "entropy_background",
+            "--region=-1,0,-1,1,2,1", "--clearance", "0.01", "--fov", "50", "--quiet"]  # fmt: skip
+    assert main(argv) != 0
+    assert "stop here" in capsys.readouterr().err
+    assert seen["region"] == ([-1.0, 0.0, -1.0], [1.0, 2.0, 1.0])
+    assert seen["clearance"] == 0.01 and seen["fov"] == 50.0 and seen["distance"] is None
+    assert seen["measure"] == "entropy_background"

@@ -131,16 +131,24 @@ def test_best_view_in_a_region_beats_random_valid_poses(small_town, region_model
     assert r.to_dict()["pose"]["fov"] == 60.0
 
 
-def test_smooth_path_of_a_noisy_walkthrough(small_town, region_model):
-    # jitter of 0.3 street widths and 20 degrees: the smoothed path's bending energy of eyes
-    # and of directions is at least 10x lower, every frame keeps the clearance and no
-    # segment passes through geometry (checked here independently), the repaired frames
-    # are counted, and the mean exact entropy does not fall by more than 2 % (60 steps with
-    # every term, after the shape's: the suite's time)
+NOISY = walkthrough(40, seed=1, blocks=1)  # jitter 0.3 street widths and 20 degrees
+
+
+@pytest.fixture(scope="module")
+def smoothed(small_town, region_model) -> vq.FreePath:
+    # 60 steps with every term, after the shape's: the suite's time
     c = 0.005 * small_town.radius
-    noisy = walkthrough(40, seed=1, blocks=1)
-    r = vq.smooth_path(small_town, noisy, closed=True, clearance=c, model=region_model,
-                       max_steps=60)  # fmt: skip
+    return vq.smooth_path(small_town, NOISY, closed=True, clearance=c, model=region_model,
+                          max_steps=60)  # fmt: skip
+
+
+def test_smooth_path_of_a_noisy_walkthrough(small_town, smoothed):
+    # the smoothed path's bending energy of eyes and of directions is at least 10x lower,
+    # every frame keeps the clearance and no segment passes through geometry (checked here
+    # independently), the repaired frames are counted, and the mean exact entropy does not
+    # fall by more than 2 %
+    c = 0.005 * small_town.radius
+    r, noisy = smoothed, NOISY
     assert isinstance(r, vq.FreePath) and r.eyes.shape == (40, 3)
     assert bending(r.eyes, True) * 10 <= bending(noisy[:, :3], True)
     assert bending(r.directions, True) * 10 <= bending(noisy[:, 3:], True)
@@ -215,32 +223,61 @@ def test_cli_region_errors_are_one_line(capsys):
     assert len(err) == 1 and "give --region" in err[0]
 
 
-def test_cli_smooths_rows_of_poses(small_town, tmp_path, capsys):
-    # `vpq smooth SCENE PATH` with rows of x y z dx dy dz: the files, and a record whose
-    # repaired count is the input's rule-breaking frames (free_space, independently)
+def _corridor() -> trimesh.Trimesh:
+    # a floor and two walls (shorter than the floor, so that no corner is shared: a corner
+    # shared makes both surfaces non-manifold, and then neither encloses anything)
+    place = trimesh.transformations.translation_matrix
+    parts = [trimesh.creation.box(extents=(30, 1, 10), transform=place((0, -0.5, 0)))]
+    parts += [trimesh.creation.box(extents=(28, 4, 1), transform=place((0, 2, z)))
+              for z in (-4.5, 4.5)]  # fmt: skip
+    return trimesh.util.concatenate(parts)
+
+
+def test_cli_smooths_rows_of_poses(small_town, smoothed, tmp_path, monkeypatch):
+    # `vpq smooth SCENE PATH` with rows of x y z dx dy dz: the rows read are the file's,
+    # and the files and the record are the smoothed path's (the smoothing itself is the
+    # test above: its result stands in for a second run of it here)
     import json
 
     from vpq_jax._cli._main import main
 
     scene = tmp_path / "town.obj"
     town(blocks=1).export(scene)
-    rows = walkthrough(16, seed=2, blocks=1)
-    rows[3, :3] = [-10.0, 1.7, -10.0]  # inside a building
     src = tmp_path / "walk.txt"
-    np.savetxt(src, rows)
+    np.savetxt(src, NOISY)
+    got = {}
+
+    def smooth(mesh, rows, **kwargs):
+        got.update(kwargs, rows=np.asarray(rows))
+        return smoothed
+
+    monkeypatch.setattr(vq, "smooth_path", smooth)
     out = tmp_path / "out"
-    argv = ["smooth", str(scene), str(src), "--closed", "--max-steps", "10", "--resolution",
+    argv = ["smooth", str(scene), str(src), "--closed", "--clearance", "0.2", "--resolution",
             "64", "--video", "gif", "--video-size", "32", "--quiet", "--out", str(out)]  # fmt: skip
     assert main(argv) == 0
+    np.testing.assert_allclose(got["rows"], NOISY, rtol=1e-15)
+    assert got["closed"] and got["clearance"] == 0.2 and got["measure"] is None
     names = sorted(p.name for p in out.iterdir())
     assert names == ["path.gif", "path.json", "path.png", "quality.png"]
     rec = json.loads((out / "path.json").read_text())
-    mesh = vq.load_mesh(scene)
+    np.testing.assert_allclose(rec["eyes"], smoothed.eyes)
+    np.testing.assert_allclose(rec["directions"], smoothed.directions)
+    assert rec["repaired"] == int(smoothed.repaired.sum()) and rec["blocked_segments"] == 0
+
+
+def test_repair_keeps_a_frame_on_its_neighbours_side():
+    # a frame in the middle of a corridor's wall is as near the outside as the inside: the
+    # repair puts it on the corridor's side, where its neighbours see it
+    mesh = vq.load_mesh(_corridor())
     c = 0.005 * mesh.radius
-    fs = vq.free_space(mesh, rows[:, :3])
-    assert rec["repaired"] == int(np.count_nonzero(fs.inside | (fs.distance < c))) >= 1
-    assert np.min(rec["gaps"]) >= c and rec["blocked_segments"] == 0
-    assert len(rec["directions"]) == 16
+    x = np.linspace(-6, 6, 5)
+    eyes = np.column_stack([x, np.full(5, 1.7), np.zeros(5)])
+    eyes[2, 2] = 4.5  # the wall's middle plane (the wall spans z 4 .. 5)
+    fixed, moved = repair(mesh, eyes, c)
+    assert moved.tolist() == [False, False, True, False, False]
+    assert fixed[2, 2] < 4.0
+    assert not segments_blocked(mesh, fixed[:-1], fixed[1:]).any()
 
 
 def test_cli_best_view_passes_the_region(monkeypatch, capsys):

@@ -43,11 +43,12 @@ def free_path_job(args: argparse.Namespace, rows: np.ndarray) -> int:
         names.append(f"path.{video}")
     if not args.json:
         m, r = res.measure, record
-        before, after = res.initial_exact[m], res.exact[m]
+        mean = {k: "-" if x is None else with_error(x[m].mean(), None)
+                for k, x in (("before", res.initial_exact), ("after", res.exact))}  # fmt: skip
         print(
             f"{res.frames} poses ({res.status}, {res.iterations} steps): "
             f"{r['repaired']} repaired, {r['pulled_back']} pulled back; mean exact {m} "
-            f"{with_error(before.mean(), None)} -> {with_error(after.mean(), None)}; bending "
+            f"{mean['before']} -> {mean['after']}; bending "
             f"of eyes {change(_bend(res.input_eyes, res), r['bending_eyes'])}, of directions "
             f"{change(_bend(res.initial_directions, res), r['bending_directions'])}; nearest "
             f"surface {res.gaps.min():.4g} (clearance {res.clearance:.4g}); "

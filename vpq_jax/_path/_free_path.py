@@ -223,17 +223,22 @@ def is_valid(mesh: Mesh, eyes: Float[np.ndarray, "n 3"], clearance: float) -> np
 
 
 def repair(
-    mesh: Mesh, eyes: Float[np.ndarray, "T 3"], clearance: float, seed: int = 0
-) -> tuple[Float[np.ndarray, "T 3"], Bool[np.ndarray, " T"]]:
+    mesh: Mesh, eyes: Float[np.ndarray, "T 3"], clearance: float, seed: int = 0,
+    closed: bool = False,
+) -> tuple[Float[np.ndarray, "T 3"], Bool[np.ndarray, " T"]]:  # fmt: skip
     """The eyes with every invalid one moved to the nearest valid point found among
     `REPAIR_TRIES` seeded points in a ball around it (radius doubling from twice the
-    clearance until one is valid, up to the bounding radius); which ones moved.
-    `CameraError` if a frame has no free point within the bounding radius."""
+    clearance until one is valid, up to the bounding radius), preferring one from which
+    the segments to the neighbouring frames pass through nothing (a frame inside a wall
+    goes back to the side its neighbours are on); which ones moved. `CameraError` if a
+    frame has no free point within the bounding radius."""
     out = np.asarray(eyes, np.float64).copy()
     bad = ~is_valid(mesh, out, clearance)
     rng = np.random.default_rng(seed)
+    t = len(out)
     for i in np.flatnonzero(bad):
-        r = 2.0 * clearance
+        near = [j % t for j in (i - 1, i + 1) if closed or 0 <= j < t]
+        r, fallback = 2.0 * clearance, None
         while True:
             d = rng.standard_normal((REPAIR_TRIES, 3))
             d *= (r * rng.uniform(0, 1, (REPAIR_TRIES, 1)) ** (1 / 3)) / np.linalg.norm(
@@ -243,15 +248,33 @@ def repair(
             ok = is_valid(mesh, cand, 1.5 * clearance)  # a little beyond: room to move
             if ok.any():
                 dist = np.linalg.norm(d[ok], axis=1)
-                out[i] = cand[ok][np.argmin(dist)]
-                break
+                fallback = cand[ok][np.argmin(dist)] if fallback is None else fallback
+                found = _reachable(mesh, cand[ok], dist, out[near])
+                if found is not None:
+                    out[i] = found
+                    break
             if r > mesh.radius:
-                raise CameraError(
-                    f"frame {i}: no free space within the bounding radius of its eye "
-                    f"{np.round(eyes[i], 4).tolist()}"
-                )
+                if fallback is None:
+                    raise CameraError(
+                        f"frame {i}: no free space within the bounding radius of its eye "
+                        f"{np.round(eyes[i], 4).tolist()}"
+                    )
+                out[i] = fallback  # free, though not in sight of its neighbours
+                break
             r *= 2.0
     return out, bad
+
+
+def _reachable(
+    mesh: Mesh, cand: np.ndarray, dist: np.ndarray, neighbours: np.ndarray
+) -> np.ndarray | None:
+    """The nearest of the candidate points whose segments to every neighbour pass through
+    no geometry, or None."""
+    order = np.argsort(dist)[:64]
+    clear = np.ones(len(order), bool)
+    for n in neighbours:
+        clear &= ~segments_blocked(mesh, cand[order], np.broadcast_to(n, (len(order), 3)))
+    return cand[order[int(np.argmax(clear))]] if clear.any() else None
 
 
 class FreePathProblem(eqx.Module):
@@ -582,7 +605,8 @@ def smooth_free_path(
     eyes = np.stack([p.eye for p in ps])
     dirs = np.stack([p.direction for p in ps])
     timings: dict[str, float] = {}
-    start_eyes, repaired = _timed(timings, "repair", repair, mesh, eyes, s.clearance)
+    start_eyes, repaired = _timed(timings, "repair", repair, mesh, eyes, s.clearance,
+                                  closed=bool(closed))  # fmt: skip
     none = np.zeros(len(ps), bool)
     start = FreeStart(start_eyes, dirs, eyes, repaired, none, bool(closed), _one_fov(ps))
     return optimise_free(mesh, start, s, model, None, reporter(progress), t_start, timings)
@@ -660,6 +684,6 @@ def free_camera_path(
     timings: dict[str, float] = {}
     field = _timed(timings, "route", DistanceField.build, mesh, *region)
     eyes, dirs, fixed = route_start(mesh, field, keys, frames, bool(closed), s.clearance)
-    eyes, repaired = repair(mesh, eyes, s.clearance)
+    eyes, repaired = repair(mesh, eyes, s.clearance, closed=bool(closed))
     start = FreeStart(eyes, dirs, eyes, repaired & ~fixed, fixed, bool(closed), _one_fov(keys))
     return optimise_free(mesh, start, s, model, region, reporter(progress), t_start, timings)

@@ -590,15 +590,14 @@ def rerun_killed(killed_and_resumed, meshes: Path, worker_env, tmp_path_factory)
         while waiting:
             for c in sorted(waiting, key=str):
                 if _new_lines(runs[c]["out"], c[0]) >= RERUN_KILL_AFTER:
-                    os.killpg(procs[c].pid, c[1])  # collected below: waiting here for a
-                    waiting.discard(c)  # Ctrl-C'd run to wind down let the others finish
+                    os.killpg(procs[c].pid, c[1])
+                    runs[c]["stderr"] = procs[c].communicate(timeout=60)[1]
+                    runs[c]["returncode"] = procs[c].returncode
+                    waiting.discard(c)
                 elif procs[c].poll() is not None:
                     pytest.fail(f"{c}: finished before it was killed: {procs[c].stderr.read()}")
             assert time.monotonic() < deadline, "the reruns did not get going"
             time.sleep(0.02)
-        for c in cases:
-            runs[c]["stderr"] = procs[c].communicate(timeout=60)[1]
-            runs[c]["returncode"] = procs[c].returncode
     finally:
         _stop_all(procs.values())
     for run in runs.values():

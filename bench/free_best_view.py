@@ -42,8 +42,7 @@ def random_valid_poses(
     poses: list = []
     while len(poses) < n:
         eyes = rng.uniform(region[0], region[1], size=(256, 3))
-        fs = vq.free_space(mesh, eyes)
-        for e in eyes[~fs.inside & (fs.distance >= clearance)]:
+        for e in eyes[vq.free_space(mesh, eyes).clear(clearance)]:
             d = rng.standard_normal(3)
             if walker:
                 d[1] *= 0.3

@@ -51,7 +51,7 @@ def main() -> None:
     wall = time.perf_counter() - t0
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6
     fs = vq.free_space(mesh, noisy[:, :3])
-    valid = ~fs.inside & (fs.distance >= c)
+    valid = fs.clear(c)
     before = [
         vq.view_measures(mesh, vq.exact_view(mesh, vq.Pose(row[:3], row[3:])))["entropy"]
         for row in noisy[valid]

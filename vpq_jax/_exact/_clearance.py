@@ -41,6 +41,11 @@ class FreeSpace:
     def inside(self) -> np.ndarray:
         return self.winding > INSIDE
 
+    def clear(self, clearance: float) -> np.ndarray:
+        """Whether each point is in free space: outside every solid and at least
+        ``clearance`` (mesh units) from every surface (the rules `check_free` names)."""
+        return ~self.inside & (self.distance >= clearance)
+
 
 def free_space_of(
     mesh: Mesh,

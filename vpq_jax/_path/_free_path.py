@@ -52,8 +52,9 @@ from .._geometry._pose import DEFAULT_FOV, Pose, as_poses
 from .._measures._registry import MAXIMISE, SOLID_ANGLE_MEASURES
 from .._progress import reporter
 from .._search import _minimise
+from .._search._stages import timed
 from .._soft._distance_field import DistanceField
-from .._soft._free import FreeModel, check_region
+from .._soft._free import FreeModel, check_region, pose_measures
 from . import _objective as po, _terms as pt
 
 PAD_STEPS = 4.0  # the path's box: its eyes' box padded by this many median steps ...
@@ -79,15 +80,10 @@ class FreePathWeights:
     clearance: float = 200.0
 
     def __post_init__(self):
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
-                raise VPQError(f"weight {f.name} must be a finite number, got {v!r}")
-            if v < 0:
-                raise VPQError(f"weight {f.name} must be >= 0, got {v!r}")
+        pt.check_weights(self, VPQError)
 
     def array(self) -> np.ndarray:
-        return np.array([getattr(self, f.name) for f in dataclasses.fields(self)])
+        return pt.weight_array(self)
 
 
 FREE_TERMS = tuple(f.name for f in dataclasses.fields(FreePathWeights))
@@ -96,9 +92,8 @@ FREE_TERMS = tuple(f.name for f in dataclasses.fields(FreePathWeights))
 def bending(x: Float[np.ndarray, "T 3"], closed: bool) -> float:
     """The bending energy of the acceptance figures: the sum over frames of
     |x[t+1] - 2 x[t] + x[t-1]|^2 (around the loop when ``closed``), in x's units."""
-    x = np.asarray(x, np.float64)
-    d2 = (np.roll(x, -1, 0) - 2 * x + np.roll(x, 1, 0)) if closed else x[2:] - 2 * x[1:-1] + x[:-2]
-    return float(np.sum(d2 * d2))
+    terms = len(x) if closed else len(x) - 2  # second differences
+    return pt.mean_squared_second_difference(x, closed) * terms
 
 
 def unit(d: Float[np.ndarray, "T 3"]) -> Float[np.ndarray, "T 3"]:
@@ -218,8 +213,7 @@ def check_measure(measure: str | None) -> str:
 def is_valid(mesh: Mesh, eyes: Float[np.ndarray, "n 3"], clearance: float) -> np.ndarray:
     """(n,) whether each eye is outside every solid and at least ``clearance`` from
     every surface (exact)."""
-    fs = free_space(mesh, np.asarray(eyes, np.float64).reshape(-1, 3))
-    return ~fs.inside & (fs.distance >= clearance)
+    return free_space(mesh, np.asarray(eyes, np.float64).reshape(-1, 3)).clear(clearance)
 
 
 def repair(
@@ -419,10 +413,9 @@ def free_problem(
     precond, unprecond = po.preconditioner(t, start.closed, stiff / max(per_frame, 1e-9))
     y0 = np.hstack([u0, start.directions])
     q0 = np.asarray(
-        jax.vmap(lambda e, d: model.measures(e, d, start.fov)[measure])(
-            jnp.asarray(start.eyes, dtype), jnp.asarray(start.directions, dtype)
-        )
-    )
+        pose_measures(model, jnp.asarray(start.eyes, dtype), jnp.asarray(start.directions, dtype),
+                      start.fov)[measure]
+    )  # fmt: skip
     q0 = q0[np.isfinite(q0)]
     spread = float(np.percentile(q0, 90) - np.percentile(q0, 10)) if len(q0) else 1.0
     spread = max(spread, 1e-3 * abs(float(np.median(q0))) if len(q0) else 1.0, 1e-6)
@@ -454,7 +447,7 @@ def blocked_segments(mesh: Mesh, eyes: np.ndarray, closed: bool) -> np.ndarray:
 def _bad_frames(mesh: Mesh, eyes: np.ndarray, clearance: float, closed: bool) -> np.ndarray:
     bad = ~is_valid(mesh, eyes, clearance)
     a, b = _segments(eyes, closed)
-    hit = segments_blocked(mesh, eyes[a], eyes[b])
+    hit = blocked_segments(mesh, eyes, closed)
     bad[a[hit]] = True
     bad[b[hit]] = True
     return bad
@@ -524,13 +517,6 @@ def free_settings(
                         int(max_steps), bool(exact), bool(exact_initial), resolution)  # fmt: skip
 
 
-def _timed(timings: dict, key: str, fn, *args, **kwargs):
-    t0 = time.perf_counter()
-    out = fn(*args, **kwargs)
-    timings[key] = time.perf_counter() - t0
-    return out
-
-
 def optimise_free(
     mesh: Mesh, start: FreeStart, s: FreeSettings, model: FreeModel | None, region,
     report: Callable, t_start: float, timings: dict[str, float],
@@ -541,9 +527,10 @@ def optimise_free(
     lo, hi = path_box(mesh, start.eyes, step) if region is None else region
     if model is None:
         report("build", 0, 0)
-        model = _timed(timings, "build", FreeModel.build, mesh, (lo, hi), PATH_PROBES,
-                       clearance=s.clearance)  # fmt: skip
-    field = _timed(timings, "field", DistanceField.build, mesh, lo, hi)
+        model, timings["build"] = timed(
+            FreeModel.build, mesh, (lo, hi), PATH_PROBES, clearance=s.clearance
+        )
+    field, timings["field"] = timed(DistanceField.build, mesh, lo, hi)
     dt = model.probes.dtype
     prob, z0 = free_problem(mesh, model, field, start, s.measure, s.weights, s.clearance, dt)
     z0 = jnp.asarray(z0, dt)
@@ -557,7 +544,7 @@ def optimise_free(
     dirs = unit(y[:, 3:])
     timings["optimise"] = time.perf_counter() - t0
     report("check", 0, 0)
-    eyes, dirs, pulled = _timed(timings, "check", pull_back, mesh, eyes, dirs, start, s.clearance)
+    (eyes, dirs, pulled), timings["check"] = timed(pull_back, mesh, eyes, dirs, start, s.clearance)
     z = np.linalg.solve(np.asarray(prob.precond, np.float64), np.hstack([mesh.local(eyes), dirs]))
     terms, soft = _evaluate(model, field, jnp.asarray(z, dt), prob)
     gaps = free_space(mesh, eyes).distance
@@ -605,8 +592,9 @@ def smooth_free_path(
     eyes = np.stack([p.eye for p in ps])
     dirs = np.stack([p.direction for p in ps])
     timings: dict[str, float] = {}
-    start_eyes, repaired = _timed(timings, "repair", repair, mesh, eyes, s.clearance,
-                                  closed=bool(closed))  # fmt: skip
+    (start_eyes, repaired), timings["repair"] = timed(
+        repair, mesh, eyes, s.clearance, closed=bool(closed)
+    )
     none = np.zeros(len(ps), bool)
     start = FreeStart(start_eyes, dirs, eyes, repaired, none, bool(closed), _one_fov(ps))
     return optimise_free(mesh, start, s, model, None, reporter(progress), t_start, timings)
@@ -682,7 +670,7 @@ def free_camera_path(
             f"solid or nearer than the clearance {s.clearance:.4g})"
         )
     timings: dict[str, float] = {}
-    field = _timed(timings, "route", DistanceField.build, mesh, *region)
+    field, timings["route"] = timed(DistanceField.build, mesh, *region)
     eyes, dirs, fixed = route_start(mesh, field, keys, frames, bool(closed), s.clearance)
     eyes, repaired = repair(mesh, eyes, s.clearance, closed=bool(closed))
     start = FreeStart(eyes, dirs, eyes, repaired & ~fixed, fixed, bool(closed), _one_fov(keys))

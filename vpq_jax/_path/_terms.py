@@ -54,18 +54,28 @@ class PathWeights:
     anchor: float = 0.05
 
     def __post_init__(self):
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
-                raise ValueError(f"weight {f.name} must be a finite number, got {v!r}")
-            if v < 0:
-                raise ValueError(f"weight {f.name} must be >= 0, got {v!r}")
+        check_weights(self)
 
     def array(self) -> np.ndarray:
-        return np.array([getattr(self, f.name) for f in dataclasses.fields(self)])
+        return weight_array(self)
 
 
 TERMS = tuple(f.name for f in dataclasses.fields(PathWeights))
+
+
+def check_weights(weights, error: type[Exception] = ValueError) -> None:
+    """``error`` unless every field of the weights dataclass is a finite number >= 0."""
+    for f in dataclasses.fields(weights):
+        v = getattr(weights, f.name)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
+            raise error(f"weight {f.name} must be a finite number, got {v!r}")
+        if v < 0:
+            raise error(f"weight {f.name} must be >= 0, got {v!r}")
+
+
+def weight_array(weights) -> np.ndarray:
+    """The fields of a weights dataclass, in order."""
+    return np.array([getattr(weights, f.name) for f in dataclasses.fields(weights)])
 
 
 def _neighbours(u: Float[Array, "T 3"], closed: bool) -> tuple[Array, Array, Array]:

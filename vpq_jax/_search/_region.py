@@ -30,7 +30,6 @@ import time
 from collections.abc import Callable
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
@@ -45,7 +44,7 @@ from .._geometry._pose import DEFAULT_FOV, Pose, check_fov
 from .._geometry._viewpoints import sphere_points
 from .._measures._registry import MAXIMISE, SOLID_ANGLE_MEASURES
 from .._progress import reporter
-from .._soft._free import FreeModel, check_region
+from .._soft._free import FreeModel, check_region, pose_measures
 from . import _minimise
 from ._result import BestView, choose
 from ._stages import timed
@@ -84,9 +83,7 @@ def in_free_space(
     """Whether each eye (mesh units) lies in the region and in free space (exactly)."""
     lo, hi = region
     e = np.asarray(eyes, np.float64).reshape(-1, 3)
-    space = free_space(mesh, e)
-    box = np.all((e >= lo) & (e <= hi), axis=1)
-    return box & ~space.inside & (space.distance >= clearance)
+    return np.all((e >= lo) & (e <= hi), axis=1) & free_space(mesh, e).clear(clearance)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -182,11 +179,6 @@ def _search(model, y0s, lo, hi, h, coef, worst, fov, measure: str, solver, max_s
     return _minimise.minimise_many(_objective, solver, y0s, args, max_steps)
 
 
-@eqx.filter_jit
-def _values(model: FreeModel, eyes, directions, fov, measure: str):
-    return jax.vmap(lambda e, d: model.measures(e, d, fov)[measure])(eyes, directions)
-
-
 @dataclasses.dataclass(frozen=True)
 class _Ends:
     """Each start's end: the last iterate in free space (world eye, unit direction), its
@@ -229,7 +221,9 @@ def optimise(
     y = path[np.arange(s), last]
     d = y[:, 3:] / np.linalg.norm(y[:, 3:], axis=1, keepdims=True)
     e = world[np.arange(s), last]
-    vals = np.asarray(_values(m, jnp.asarray(e, dt), jnp.asarray(d, dt), prob.fov, prob.measure))
+    vals = np.asarray(
+        pose_measures(m, jnp.asarray(e, dt), jnp.asarray(d, dt), prob.fov)[prob.measure]
+    )
     return _Ends(
         e, d, vals.astype(np.float64), _minimise.status_names(tr.result), steps,
         world, steps - last,

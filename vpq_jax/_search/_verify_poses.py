@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import time
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -19,7 +18,7 @@ from .._exact._view import exact_view, free_space
 from .._geometry._mesh import Mesh
 from .._geometry._pose import DEFAULT_FOV, Pose, as_poses
 from .._measures._registry import SOLID_ANGLE_MEASURES
-from .._soft._free import FreeModel, check_region
+from .._soft._free import FreeModel, check_region, pose_measures
 
 
 def random_poses(
@@ -31,8 +30,7 @@ def random_poses(
     out: list[Pose] = []
     for _ in range(1000):
         eyes = rng.uniform(lo, hi, size=(max(64, 2 * n), 3))
-        fs = free_space(mesh, eyes)
-        for e in eyes[~fs.inside & (fs.distance >= clearance)]:
+        for e in eyes[free_space(mesh, eyes).clear(clearance)]:
             out.append(Pose(e, rng.standard_normal(3), fov=fov))
         if len(out) >= n:
             return out[:n]
@@ -44,7 +42,7 @@ def _soft(model: FreeModel, poses: list[Pose]) -> dict[str, np.ndarray]:
     e = jnp.asarray(np.stack([p.eye for p in poses]), dt)
     d = jnp.asarray(np.stack([p.direction for p in poses]), dt)
     fov = jnp.asarray([p.fov for p in poses], dt)
-    out = jax.jit(jax.vmap(model.measures))(e, d, fov)
+    out = pose_measures(model, e, d, fov)
     return {k: np.asarray(out[k], np.float64) for k in SOLID_ANGLE_MEASURES}
 
 

@@ -122,8 +122,7 @@ def probe_points(
     rng = np.random.default_rng(seed)
     lo, hi = check_region((lo, hi))
     trial = rng.uniform(lo, hi, size=(max(4 * count, 256), 3))
-    fs = free_space(mesh, trial)
-    free = ~fs.inside & (fs.distance >= clearance)
+    free = free_space(mesh, trial).clear(clearance)
     if not free.any():
         raise CameraError(
             f"the region {lo.tolist()} .. {hi.tolist()} holds no free space: every one of "
@@ -134,8 +133,7 @@ def probe_points(
     ext = (hi - lo) / cells
     grid = np.stack(np.meshgrid(*(np.arange(cells),) * 3, indexing="ij"), -1).reshape(-1, 3)
     pts = lo + (grid + rng.uniform(0.1, 0.9, size=grid.shape)) * ext
-    fs = free_space(mesh, pts)
-    return pts[~fs.inside & (fs.distance >= clearance)]
+    return pts[free_space(mesh, pts).clear(clearance)]
 
 
 def probe_visibility(
@@ -303,3 +301,14 @@ class FreeModel(eqx.Module):
     ) -> Float[Array, "e d faces"]:
         """`solid_angles` of every eye with every direction (as `grid`)."""
         return jax.lax.map(lambda eye: self._grid_row(eye, directions, fov), eyes)
+
+
+@eqx.filter_jit
+def pose_measures(
+    model: FreeModel, eyes: Float[Array, "n 3"], directions: Float[Array, "n 3"], fov
+) -> dict[str, Float[Array, " n"]]:
+    """`FreeModel.measures` of many poses (world eyes, directions; ``fov`` one number of
+    degrees or one per pose), compiled once per model and batch shape (the model is an
+    argument, not a constant of the program)."""
+    fovs = jnp.broadcast_to(jnp.asarray(fov, eyes.dtype), eyes.shape[:1])
+    return jax.vmap(model.measures)(eyes, directions, fovs)
